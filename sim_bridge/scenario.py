@@ -1,0 +1,305 @@
+"""Scenario files (TOML): the target's drive, the vehicle's start, the camera, events. Pure.
+
+Unknown tables and keys are errors, never ignored: a typo in a scenario must not quietly
+fly a different test. Every error is a ScenarioError whose message names the key.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sim_bridge.target import Segment, TargetModel
+from sim_bridge.vehicle import AirframeLimits, VehicleModel, VehicleState
+
+CAMERA_SOURCES = ("image", "geo", "follow_target")
+EVENT_KINDS = ("link_drop", "pilot_takeover", "plant_freeze")
+
+
+class ScenarioError(ValueError):
+    """A bad scenario file; the message is one line naming the key."""
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleStart:
+    north: float = 0.0
+    east: float = 0.0
+    alt: float = 10.0  # m above home
+    yaw_deg: float = 0.0
+    limits: AirframeLimits = field(default_factory=AirframeLimits)
+
+
+@dataclass(frozen=True, slots=True)
+class TargetStart:
+    north: float = 20.0
+    east: float = 0.0
+    heading_deg: float = 0.0
+    speed: float | None = None  # initial speed, m/s; default: the first segment's
+    segments: tuple[Segment, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class Home:
+    """Geodetic origin of the local NED frame (PX4 SITL's default home)."""
+
+    lat_deg: float = 47.397742
+    lon_deg: float = 8.545594
+    alt_m: float = 488.0  # AMSL
+
+
+@dataclass(frozen=True, slots=True)
+class Camera:
+    source: str = "image"
+    rate_hz: float = 15.0
+    latency_s: float = 0.05
+    noise_px: float = 2.0
+    noise_m: float = 0.5
+    dropout: float = 0.0
+    false_rate: float = 0.0
+    width_px: int = 1280
+    height_px: int = 720
+    hfov_deg: float = 80.0
+    vfov_deg: float = 50.0
+    pan_deg: float = 0.0
+    tilt_deg: float = 45.0  # down from the horizon
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    at_s: float
+    kind: str
+    duration_s: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    name: str
+    description: str
+    duration_s: float
+    settle_s: float
+    seed: int
+    vehicle: VehicleStart
+    target: TargetStart
+    R: float
+    home: Home = field(default_factory=Home)
+    camera: Camera = field(default_factory=Camera)
+    events: tuple[Event, ...] = ()
+
+    def make_target(self) -> TargetModel:
+        t = self.target
+        return TargetModel(t.north, t.east, math.radians(t.heading_deg), list(t.segments), t.speed)
+
+    def make_vehicle(self) -> VehicleModel:
+        v = self.vehicle
+        state = VehicleState(north=v.north, east=v.east, down=-v.alt, yaw=math.radians(v.yaw_deg))
+        return VehicleModel(state, v.limits)
+
+
+class _Table:
+    """Reads one TOML table, checking every key's type and range, and that none is unknown."""
+
+    def __init__(self, data: Any, where: str) -> None:
+        if not isinstance(data, dict):
+            raise ScenarioError(f"{where}: must be a table")
+        self.data = data
+        self.where = where
+        self.used: set[str] = set()
+
+    def _key(self, key: str) -> str:
+        return f"{self.where}.{key}" if self.where else key
+
+    def number(
+        self, key: str, default: float | None = None, lo: float = -math.inf, hi: float = math.inf
+    ) -> float:
+        self.used.add(key)
+        if key not in self.data:
+            if default is None:
+                raise ScenarioError(f"{self._key(key)}: missing (a number is required)")
+            return default
+        v = self.data[key]
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise ScenarioError(f"{self._key(key)}: {v!r} is not a number")
+        v = float(v)
+        if not math.isfinite(v) or not lo <= v <= hi:
+            raise ScenarioError(f"{self._key(key)}: {v!r} is out of range [{lo}, {hi}]")
+        return v
+
+    def integer(self, key: str, default: int, lo: int = 0, hi: int = 2**31) -> int:
+        self.used.add(key)
+        v = self.data.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise ScenarioError(f"{self._key(key)}: {v!r} is not an integer")
+        if not lo <= v <= hi:
+            raise ScenarioError(f"{self._key(key)}: {v!r} is out of range [{lo}, {hi}]")
+        return v
+
+    def string(self, key: str, default: str | None = None, allowed: tuple[str, ...] = ()) -> str:
+        self.used.add(key)
+        if key not in self.data:
+            if default is None:
+                raise ScenarioError(f"{self._key(key)}: missing (a string is required)")
+            return default
+        v = self.data[key]
+        if not isinstance(v, str):
+            raise ScenarioError(f"{self._key(key)}: {v!r} is not a string")
+        if allowed and v not in allowed:
+            raise ScenarioError(f"{self._key(key)}: {v!r} is not one of {', '.join(allowed)}")
+        return v
+
+    def boolean(self, key: str, default: bool) -> bool:
+        self.used.add(key)
+        v = self.data.get(key, default)
+        if not isinstance(v, bool):
+            raise ScenarioError(f"{self._key(key)}: {v!r} is not true or false")
+        return v
+
+    def sub(self, key: str, required: bool = False) -> _Table:
+        self.used.add(key)
+        if key not in self.data:
+            if required:
+                raise ScenarioError(f"{self._key(key)}: missing table")
+            return _Table({}, self._key(key))
+        return _Table(self.data[key], self._key(key))
+
+    def array(self, key: str) -> list[_Table]:
+        self.used.add(key)
+        items = self.data.get(key, [])
+        if not isinstance(items, list):
+            raise ScenarioError(f"{self._key(key)}: must be an array of tables")
+        return [_Table(item, f"{self._key(key)}[{i}]") for i, item in enumerate(items)]
+
+    def done(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise ScenarioError(f"{self._key(unknown[0])}: unknown key")
+
+
+def parse_scenario(data: dict[str, Any]) -> Scenario:
+    """Build a Scenario from a parsed TOML document."""
+    top = _Table(data, "")
+    name = top.string("name")
+    description = top.string("description", "")
+    duration_s = top.number("duration_s", lo=0.1, hi=86400.0)
+    settle_s = top.number("settle_s", 0.0, lo=0.0, hi=duration_s)
+    seed = top.integer("seed", 0)
+
+    tv = top.sub("vehicle")
+    limits_default = AirframeLimits()
+    limits = AirframeLimits(
+        max_speed=tv.number("max_speed", limits_default.max_speed, 0.1, 100.0),
+        max_accel=tv.number("max_accel", limits_default.max_accel, 0.1, 50.0),
+        max_yaw_rate=math.radians(
+            tv.number("max_yaw_rate_deg", math.degrees(limits_default.max_yaw_rate), 1.0, 720.0)
+        ),
+        tau_velocity_s=tv.number("tau_velocity_s", limits_default.tau_velocity_s, 0.0, 10.0),
+        tau_yaw_rate_s=tv.number("tau_yaw_rate_s", limits_default.tau_yaw_rate_s, 0.0, 10.0),
+    )
+    vehicle = VehicleStart(
+        north=tv.number("north", 0.0),
+        east=tv.number("east", 0.0),
+        alt=tv.number("alt", 10.0, 0.5, 1000.0),
+        yaw_deg=tv.number("yaw_deg", 0.0, -360.0, 360.0),
+        limits=limits,
+    )
+    tv.done()
+
+    tt = top.sub("target", required=True)
+    segments = []
+    for ts in tt.array("segment"):
+        segments.append(
+            Segment(
+                duration_s=ts.number("duration_s", lo=0.0, hi=86400.0),
+                speed=ts.number("speed", lo=0.0, hi=60.0),
+                yaw_rate=math.radians(ts.number("yaw_rate_deg", 0.0, -360.0, 360.0)),
+                accel=ts.number("accel", 0.0, 0.0, 20.0),
+                visible=ts.boolean("visible", True),
+            )
+        )
+        ts.done()
+    if not segments:
+        raise ScenarioError("target.segment: at least one [[target.segment]] is required")
+    speed0 = tt.number("speed", -1.0, lo=-1.0, hi=60.0)
+    target = TargetStart(
+        north=tt.number("north", 20.0),
+        east=tt.number("east", 0.0),
+        heading_deg=tt.number("heading_deg", 0.0, -360.0, 360.0),
+        speed=None if speed0 < 0.0 else speed0,
+        segments=tuple(segments),
+    )
+    tt.done()
+
+    tm = top.sub("metrics")
+    R = tm.number("R", 10.0, 0.1, 1000.0)
+    tm.done()
+
+    th = top.sub("home")
+    home = Home(
+        lat_deg=th.number("lat_deg", Home.lat_deg, -90.0, 90.0),
+        lon_deg=th.number("lon_deg", Home.lon_deg, -180.0, 180.0),
+        alt_m=th.number("alt_m", Home.alt_m, -500.0, 9000.0),
+    )
+    th.done()
+
+    tc = top.sub("camera")
+    cd = Camera()
+    camera = Camera(
+        source=tc.string("source", cd.source, CAMERA_SOURCES),
+        rate_hz=tc.number("rate_hz", cd.rate_hz, 0.1, 1000.0),
+        latency_s=tc.number("latency_s", cd.latency_s, 0.0, 5.0),
+        noise_px=tc.number("noise_px", cd.noise_px, 0.0, 500.0),
+        noise_m=tc.number("noise_m", cd.noise_m, 0.0, 100.0),
+        dropout=tc.number("dropout", cd.dropout, 0.0, 1.0),
+        false_rate=tc.number("false_rate", cd.false_rate, 0.0, 1.0),
+        width_px=tc.integer("width_px", cd.width_px, 16, 16384),
+        height_px=tc.integer("height_px", cd.height_px, 16, 16384),
+        hfov_deg=tc.number("hfov_deg", cd.hfov_deg, 1.0, 179.0),
+        vfov_deg=tc.number("vfov_deg", cd.vfov_deg, 1.0, 179.0),
+        pan_deg=tc.number("pan_deg", cd.pan_deg, -180.0, 180.0),
+        tilt_deg=tc.number("tilt_deg", cd.tilt_deg, -90.0, 90.0),
+    )
+    tc.done()
+
+    events = []
+    for te in top.array("event"):
+        events.append(
+            Event(
+                at_s=te.number("at_s", lo=0.0, hi=duration_s),
+                kind=te.string("kind", allowed=EVENT_KINDS),
+                duration_s=te.number("duration_s", 0.0, 0.0, 86400.0),
+            )
+        )
+        te.done()
+    top.done()
+    return Scenario(
+        name=name,
+        description=description,
+        duration_s=duration_s,
+        settle_s=settle_s,
+        seed=seed,
+        vehicle=vehicle,
+        target=target,
+        R=R,
+        home=home,
+        camera=camera,
+        events=tuple(sorted(events, key=lambda e: e.at_s)),
+    )
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; raises ScenarioError with a one-line message."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(f"{p}: cannot read ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML ({exc})") from None
+    try:
+        return parse_scenario(data)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{p}: {exc}") from None
