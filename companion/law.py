@@ -106,7 +106,9 @@ def gamma_load(v_t: float, e3: float, d: float) -> float:
 def f1(gamma: float, R_max: float, a1: float, b1: float) -> float:
     """Eq. (14), scaled so that 0 <= f1 <= R_max: even, flat near gamma = 0."""
     tb = math.tanh(b1)
-    return R_max * (2.0 * tb - math.tanh(a1 * gamma + b1) + math.tanh(a1 * gamma - b1)) / (2.0 * tb)
+    value = R_max * (2.0 * tb - math.tanh(a1 * gamma + b1) + math.tanh(a1 * gamma - b1)) / (2.0 * tb)
+    # Near gamma = 0 the bracket is a difference of nearly equal numbers: clamp the rounding.
+    return min(max(value, 0.0), R_max)
 
 
 def f2(gamma: float, theta_max: float, a2: float, b2: float) -> float:

@@ -8,10 +8,12 @@ limited velocity loop) and the target model stepped together at a fixed rate. It
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 from companion import law, limits
 from sim_bridge.scenario import Scenario
+
+__all__ = ["PaperMetrics", "PaperTrace", "asdict", "metrics", "run"]
 
 
 @dataclass(slots=True)

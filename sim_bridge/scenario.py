@@ -7,6 +7,7 @@ fly a different test. Every error is a ScenarioError whose message names the key
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -286,6 +287,28 @@ def parse_scenario(data: dict[str, Any]) -> Scenario:
         camera=camera,
         events=tuple(sorted(events, key=lambda e: e.at_s)),
     )
+
+
+def scenario_dirs() -> list[Path]:
+    """Where scenarios are looked up by name: $COMPANION_SCENARIOS, the source tree, /etc."""
+    dirs = [Path(p) for p in os.environ.get("COMPANION_SCENARIOS", "").split(os.pathsep) if p]
+    dirs.append(Path(__file__).resolve().parents[1] / "scenarios")
+    dirs.append(Path("/etc/companion/scenarios"))
+    return dirs
+
+
+def find_scenario(name_or_path: str) -> Path:
+    """A scenario file by path, or by name (``sudden-turn``) in scenario_dirs()."""
+    direct = Path(name_or_path)
+    if direct.is_file():
+        return direct
+    stem = name_or_path.removesuffix(".toml")
+    for d in scenario_dirs():
+        candidate = d / f"{stem}.toml"
+        if candidate.is_file():
+            return candidate
+    where = ", ".join(str(d) for d in scenario_dirs())
+    raise ScenarioError(f"scenario {name_or_path!r}: no such file, nor a {stem}.toml in {where}")
 
 
 def load_scenario(path: str | Path) -> Scenario:
