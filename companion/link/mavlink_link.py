@@ -1,0 +1,132 @@
+"""One MAVLink 2 link over an asyncio transport: parse, count and drop bad data, send, log.
+
+Parsing is pymavlink's MAVLink object (parse_buffer) in robust mode, one parser per source
+address, so a truncated datagram from one sender cannot corrupt another's stream. MAVLink 1
+packets and packets that fail their CRC are counted and dropped. On udpin links we send only
+to the peer the caller chose (the autopilot's address), never to whoever wrote last.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["MAVLINK20"] = "1"  # before pymavlink is imported anywhere
+
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from companion.link.tlog import TlogWriter
+from companion.link.transport import Address, Transport, open_transport
+from companion.link.url import Endpoint
+
+MAVLINK2_MAGIC = 0xFD
+MAX_SOURCES = 32  # parsers kept per link; a flood of new addresses cannot exhaust memory
+
+OnMessage = Callable[[Any, Address], None]
+
+
+class _Sink:
+    """The file the sending MAVLink object writes packed messages to."""
+
+    def __init__(self, link: MavlinkLink) -> None:
+        self.link = link
+
+    def write(self, buf: bytes) -> None:
+        self.link._write(buf)
+
+
+def make_parser() -> mavlink2.MAVLink:
+    mav = mavlink2.MAVLink(None)
+    mav.robust_parsing = True  # bad bytes come back as MAVLink_bad_data, not as exceptions
+    return mav
+
+
+class MavlinkLink:
+    """Receive MAVLink 2 messages into on_message(msg, source address); send to the peer."""
+
+    def __init__(
+        self,
+        endpoint: Endpoint,
+        own_sysid: int,
+        own_compid: int,
+        on_message: OnMessage,
+        tlog: TlogWriter | None = None,
+    ) -> None:
+        self.endpoint = endpoint
+        self.on_message = on_message
+        self.tlog = tlog
+        self.mav = mavlink2.MAVLink(_Sink(self), own_sysid, own_compid)
+        self._parsers: dict[Address, mavlink2.MAVLink] = {}
+        self.transport: Transport | None = None
+        self.closed = False
+        self.counters = {
+            "rx_messages": 0,
+            "rx_bad_data": 0,
+            "rx_mavlink1": 0,
+            "rx_sources_dropped": 0,
+            "rx_socket_errors": 0,
+            "tx_messages": 0,
+            "tx_no_peer": 0,
+        }
+
+    async def open(self) -> None:
+        self.transport = await open_transport(self.endpoint, self._on_data, self._on_error, self._on_lost)
+
+    @property
+    def peer(self) -> Address:
+        return self.transport.peer if self.transport is not None else None
+
+    def set_peer(self, addr: Address) -> None:
+        """Send to this address from now on (udpin: the autopilot's, from its HEARTBEAT)."""
+        if self.transport is not None and addr is not None:
+            self.transport.peer = addr
+
+    def send(self, msg: Any) -> None:
+        """Pack and send one message (pymavlink's MAVLink_*_message) to the peer."""
+        self.mav.send(msg)
+
+    def _write(self, buf: bytes) -> None:
+        if self.transport is None or not self.transport.send(buf):
+            self.counters["tx_no_peer"] += 1
+            return
+        self.counters["tx_messages"] += 1
+        if self.tlog is not None:
+            self.tlog.write(buf)
+
+    def _on_error(self, exc: Exception) -> None:
+        self.counters["rx_socket_errors"] += 1
+
+    def _on_lost(self) -> None:
+        self.closed = True
+
+    def _on_data(self, data: bytes, addr: Address) -> None:
+        parser = self._parsers.get(addr)
+        if parser is None:
+            if len(self._parsers) >= MAX_SOURCES:
+                self.counters["rx_sources_dropped"] += 1
+                return
+            parser = self._parsers[addr] = make_parser()
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:  # pymavlink raises bare MAVError/struct.error on junk
+            self.counters["rx_bad_data"] += 1
+            return
+        for msg in msgs:
+            if isinstance(msg, mavlink2.MAVLink_bad_data) or msg.get_type() == "BAD_DATA":
+                self.counters["rx_bad_data"] += 1
+                continue
+            buf = msg.get_msgbuf()
+            if not buf or buf[0] != MAVLINK2_MAGIC:
+                self.counters["rx_mavlink1"] += 1
+                continue
+            self.counters["rx_messages"] += 1
+            if self.tlog is not None:
+                self.tlog.write(bytes(buf))
+            self.on_message(msg, addr)
+
+    def close(self) -> None:
+        if self.transport is not None:
+            self.transport.close()
+        self.closed = True
