@@ -1,0 +1,123 @@
+#!/usr/bin/env bash
+# make docker-test: prove that the Dockerfile builds and that the image runs the demo.
+#
+# No Docker engine runs on the project's machines, but podman does. Steps:
+#   1. install podman, runc and mmdebstrap from apt if missing (we run as root);
+#   2. make a local Debian base with python3 by mmdebstrap and `podman import` it
+#      (cached: skipped when the image exists; DOCKER_TEST_REBUILD_BASE=1 forces it);
+#   3. build the Dockerfile on that base (--build-arg BASE_IMAGE=...), host network for pip;
+#   4. check the image's configuration (non-root user, ENTRYPOINT, default CMD);
+#   5. run the demo inside the container and check its exit code and report.
+# Each step prints its wall-clock time.
+set -euo pipefail
+
+cd "$(dirname "$0")/.."
+
+SUITE=${DOCKER_TEST_SUITE:-bookworm}
+MIRROR=${DOCKER_TEST_MIRROR:-http://deb.debian.org/debian}
+BASE_IMAGE=${DOCKER_TEST_BASE:-localhost/companion-base:$SUITE}
+IMAGE=${DOCKER_TEST_IMAGE:-localhost/companion:test}
+WORK=${DOCKER_TEST_WORK:-build/docker-test}
+
+step_start=0
+step() {
+    step_start=$(date +%s)
+    echo "== docker-test: $*"
+}
+done_step() {
+    echo "   done in $(($(date +%s) - step_start)) s"
+}
+fail() {
+    echo "docker-test: FAIL: $*" >&2
+    exit 1
+}
+
+mkdir -p "$WORK"
+
+step "tools (podman, runc, mmdebstrap)"
+missing=()
+for tool in podman runc mmdebstrap; do
+    command -v "$tool" >/dev/null || missing+=("$tool")
+done
+if ((${#missing[@]})); then
+    [[ $(id -u) -eq 0 ]] || fail "need root to apt-get install ${missing[*]}"
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends "${missing[@]}"
+fi
+podman --version
+done_step
+
+# On these machines podman's default runtime (crun) and its default ulimits do not work.
+export CONTAINERS_CONF="$PWD/$WORK/containers.conf"
+cat >"$CONTAINERS_CONF" <<'CONF'
+[containers]
+default_ulimits = ["nofile=1024:1024", "nproc=1024:1024"]
+
+[engine]
+runtime = "runc"
+CONF
+
+step "base image $BASE_IMAGE"
+if podman image exists "$BASE_IMAGE" && [[ -z ${DOCKER_TEST_REBUILD_BASE:-} ]]; then
+    echo "   cached"
+else
+    # minbase: apt, dpkg, passwd (useradd) and libc; python3-venv brings ensurepip, which
+    # the Dockerfile's build stage uses to make its venv.
+    mmdebstrap --variant=minbase --include=python3,python3-venv --format=tar \
+        "$SUITE" "$WORK/base.tar" "$MIRROR"
+    podman import --change 'CMD ["/usr/bin/python3"]' "$WORK/base.tar" "$BASE_IMAGE"
+    rm -f "$WORK/base.tar"
+fi
+podman run --rm "$BASE_IMAGE" python3 --version
+done_step
+
+step "build $IMAGE from Dockerfile"
+# Where a TLS-intercepting proxy stands between pip and PyPI, the host trusts a CA that the
+# base image does not: lend the host's bundle to pip for the build's RUN steps only (a
+# build volume is not committed, so nothing of it stays in the image).
+host_ca=${PIP_CERT:-${SSL_CERT_FILE:-/etc/ssl/certs/ca-certificates.crt}}
+build_opts=()
+if [[ -f $host_ca ]]; then
+    printf '[global]\ncert = /etc/ssl/certs/host-ca.crt\n' >"$WORK/pip.conf"
+    build_opts+=(-v "$(realpath "$host_ca"):/etc/ssl/certs/host-ca.crt:ro"
+        -v "$PWD/$WORK/pip.conf:/etc/pip.conf:ro")
+fi
+podman build --network host "${build_opts[@]}" --build-arg "BASE_IMAGE=$BASE_IMAGE" \
+    -t "$IMAGE" -f Dockerfile .
+done_step
+
+step "image configuration"
+config=$(podman image inspect --format '{{json .Config}}' "$IMAGE")
+python3 - "$config" <<'PY'
+import json
+import sys
+
+config = json.loads(sys.argv[1])
+problems = []
+if config.get("User") in (None, "", "root", "0"):
+    problems.append(f"runs as root (User={config.get('User')!r})")
+if config.get("Entrypoint") != ["companion"]:
+    problems.append(f"ENTRYPOINT is {config.get('Entrypoint')!r}, not ['companion']")
+cmd = config.get("Cmd") or []
+if cmd[:3] != ["run", "--connect", "udpin://0.0.0.0:14540"]:
+    problems.append(f"default CMD is {cmd!r}")
+if problems:
+    sys.exit("docker-test: FAIL: " + "; ".join(problems))
+print(f"   user {config['User']}, entrypoint {config['Entrypoint']}, cmd {cmd}")
+PY
+uid=$(podman run --rm --entrypoint id "$IMAGE" -u)
+[[ $uid != 0 ]] || fail "the container runs as uid 0"
+podman run --rm "$IMAGE" --help >/dev/null || fail "companion --help failed in the container"
+done_step
+
+step "demo inside the container"
+set +e
+podman run --rm "$IMAGE" paper --case turn >"$WORK/demo.out" 2>"$WORK/demo.err"
+rc=$?
+set -e
+cat "$WORK/demo.out"
+[[ $rc -eq 0 ]] || { cat "$WORK/demo.err" >&2; fail "demo exited with $rc"; }
+grep -q "paper's claims      hold" "$WORK/demo.out" || fail "the demo's report does not say the claims hold"
+done_step
+
+echo "docker-test: OK ($IMAGE on $BASE_IMAGE)"
