@@ -32,7 +32,8 @@ ENV PATH=/opt/venv/bin:$PATH \
     PYTHONUNBUFFERED=1 \
     COMPANION_SCENARIOS=/etc/companion/scenarios \
     MPLBACKEND=Agg
-USER companion
+# Numeric, so that hosts and Kubernetes' runAsNonRoot can check it is not root.
+USER 10001:10001
 # Output files (figures, reports, logs) land here; mount a volume to keep them.
 WORKDIR /home/companion
 # PX4 SITL's offboard link sends to 14540.

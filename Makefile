@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench paper clean
+.PHONY: demo test lint bench paper clean docker-test
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,10 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/pytest
+
+# Build the Dockerfile with podman on a local Debian base and run the demo in it (slow, needs apt).
+docker-test:
+	bash scripts/docker-test.sh
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_core.py
