@@ -1,0 +1,539 @@
+"""The tracker: mode machine and control step. Pure-ish: events in, actions out, no I/O.
+
+The asyncio shell (companion.app) feeds it events from a backend (vehicle state, heartbeat,
+detections, a wall-clock timer) and carries out the actions it returns (setpoints, mode
+requests, STATUSTEXT, gimbal, telemetry). It does not know which backend runs.
+
+Modes (every transition is logged and sent as STATUSTEXT):
+
+    WAIT_VEHICLE -> WAIT_TARGET -> TRACK <-> COAST -> HOLD -> TRACK (reacquired)
+    any -> PILOT      the autopilot left OFFBOARD/GUIDED for a mode we did not ask for:
+                      stop commanding; back only if tracker.retake_control
+    any -> LINK_LOST  no autopilot HEARTBEAT for link_timeout_s (wall clock): stop, for good
+
+Times: the control step runs on vehicle time (LOCAL_POSITION_NED.time_boot_ms), at most
+setpoint_rate_hz, and stamps its setpoint with that time_boot_ms (the lockstep contract);
+link and state timeouts are wall clock.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field, replace
+from enum import StrEnum
+
+from companion import detections, law, limits
+from companion.autopilot import events as ev
+from companion.autopilot.flavours import Flavour, flavour_for, flavour_named
+from companion.config import Config
+from companion.estimator import Estimate, Measurement, TargetEstimator
+
+POSE_HISTORY_S = 2.0  # vehicle poses kept to look up the pose at a detection's capture time
+
+
+class Mode(StrEnum):
+    WAIT_VEHICLE = "WAIT_VEHICLE"
+    WAIT_TARGET = "WAIT_TARGET"
+    TRACK = "TRACK"
+    COAST = "COAST"
+    HOLD = "HOLD"
+    PILOT = "PILOT"
+    LINK_LOST = "LINK_LOST"
+
+
+STREAMING = (Mode.WAIT_TARGET, Mode.TRACK, Mode.COAST, Mode.HOLD)
+
+
+# ---- actions -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Setpoint:
+    """SET_POSITION_TARGET_LOCAL_NED, BODY_NED, type_mask 0x05C7 (m/s, rad/s)."""
+
+    vx: float
+    vy: float
+    vz: float
+    yaw_rate: float
+    time_boot_ms: int
+
+
+@dataclass(frozen=True, slots=True)
+class RequestMode:
+    """Ask the autopilot for its offboard mode ("offboard") or its hold mode ("hold")."""
+
+    kind: str
+
+
+@dataclass(frozen=True, slots=True)
+class Notice:
+    """A log line, also sent as STATUSTEXT (severity: MAV_SEVERITY, 6 = INFO)."""
+
+    text: str
+    severity: int = 6
+
+
+@dataclass(frozen=True, slots=True)
+class GimbalTake:
+    """MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE: make us the gimbal's primary controller."""
+
+
+@dataclass(frozen=True, slots=True)
+class GimbalPoint:
+    """GIMBAL_MANAGER_SET_PITCHYAW: pitch (rad, up positive) and yaw (rad, vehicle frame)."""
+
+    pitch_rad: float
+    yaw_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class NamedValues:
+    """NAMED_VALUE_FLOAT d, e1, e2 for the GCS."""
+
+    time_boot_ms: int
+    values: tuple[tuple[str, float], ...]
+
+
+@dataclass(frozen=True, slots=True)
+class Record:
+    """One control step's internals, for the CSV and the live status line."""
+
+    t_s: float
+    mode: str
+    north: float
+    east: float
+    down: float
+    yaw: float
+    target_north: float
+    target_east: float
+    target_heading: float
+    target_speed: float
+    target_yaw_rate: float
+    distance: float
+    e1: float
+    e2: float
+    e3: float
+    gamma: float
+    vx: float
+    vy: float
+    vz: float
+    yaw_rate: float
+    engaged: bool
+
+
+Action = Setpoint | RequestMode | Notice | GimbalTake | GimbalPoint | NamedValues | Record
+
+
+# ---- the tracker ---------------------------------------------------------------------
+
+
+@dataclass(slots=True)
+class _Pose:
+    t_s: float
+    pose: detections.VehiclePose
+
+
+@dataclass(slots=True)
+class TrackerCounters:
+    control_steps: int = 0
+    setpoints: int = 0
+    watchdog_setpoints: int = 0
+    detections: int = 0
+    detections_dropped: int = 0
+    law_errors: int = 0
+    estimator: dict[str, int] = field(default_factory=dict)
+
+
+class Tracker:
+    """Mode machine and control step; see the module docstring."""
+
+    def __init__(self, cfg: Config, estimator: TargetEstimator, engage: bool = False) -> None:
+        self.cfg = cfg
+        self.est = estimator
+        self.engage_auto = engage or cfg.tracker.engage == "auto"
+        self.mode = Mode.WAIT_VEHICLE
+        self.flavour: Flavour | None = (
+            None if cfg.vehicle.autopilot == "auto" else flavour_named(cfg.vehicle.autopilot)
+        )
+        self.custom_mode: int | None = None
+        self.armed = False
+        self.engaged = False  # the autopilot is in OFFBOARD/GUIDED with us in command
+        self.requested: str | None = None  # the mode we last asked for ("offboard"/"hold")
+        self.offboard_refused = False
+        self.last_heartbeat_wall_s: float | None = None
+        self.last_state_wall_s: float | None = None
+        self.last_send_wall_s: float | None = None
+        self.last_setpoint: Setpoint | None = None
+        self.vehicle_t_s: float | None = None
+        self.attitude: ev.Attitude | None = None
+        self.gimbal: ev.GimbalAttitude | None = None
+        self.home: ev.HomePosition | None = None
+        self.poses: deque[_Pose] = deque()
+        self.prev_cmd: limits.Command | None = None
+        self.prev_yaw: float = 0.0
+        self.last_step_t_s: float | None = None
+        self.stream_start_t_s: float | None = None
+        self.last_named_t_s = -math.inf
+        self.last_gimbal_t_s = -math.inf
+        self.last_summary_t_s: float | None = None
+        self.gimbal_taken = False
+        self.last_record: Record | None = None
+        self.counters = TrackerCounters()
+        self.transitions: list[tuple[str, str]] = []
+
+    # ---- helpers ------------------------------------------------------------------
+
+    def _to(self, mode: Mode, why: str) -> list[Action]:
+        if mode == self.mode:
+            return []
+        old, self.mode = self.mode, mode
+        self.transitions.append((old.value, mode.value))
+        severity = 4 if mode in (Mode.PILOT, Mode.LINK_LOST) else 6  # WARNING / INFO
+        return [Notice(f"{old.value} -> {mode.value}: {why}", severity)]
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.cfg.tracker.setpoint_rate_hz
+
+    def _home_down_m(self) -> float:
+        return self.home.down_m if self.home is not None else 0.0
+
+    # ---- events -------------------------------------------------------------------
+
+    def on_heartbeat(self, hb: ev.Heartbeat, wall_s: float) -> list[Action]:
+        """An autopilot HEARTBEAT (the backend filtered it by sysid/compid)."""
+        out: list[Action] = []
+        if self.flavour is None:
+            self.flavour = flavour_for(hb.autopilot)
+            if self.flavour is None:
+                return out
+            out.append(Notice(f"autopilot is {self.flavour.name}"))
+        self.last_heartbeat_wall_s = wall_s
+        if self.mode == Mode.LINK_LOST:
+            return out  # the link is back, but we do not re-engage by ourselves
+        changed = hb.custom_mode != self.custom_mode
+        self.custom_mode, self.armed = hb.custom_mode, hb.armed
+        name = self.flavour.mode_name(hb.custom_mode)
+        if changed:
+            out.append(Notice(f"vehicle mode {name}{' (armed)' if hb.armed else ''}"))
+        offboard = self.flavour.is_offboard(hb.custom_mode)
+        if offboard and not self.engaged and self.mode in STREAMING:
+            # Our own request or the pilot selecting it: either way we are now in command.
+            self.engaged = True
+            self.requested = None
+            out.append(Notice(f"engaged: vehicle in {name}"))
+        elif not offboard and self.engaged:
+            self.engaged = False
+            if self.requested == "hold":
+                out.append(Notice(f"released: vehicle in {name}"))
+            else:
+                out += self._to(Mode.PILOT, f"pilot selected {name}; not commanding")
+        if self.mode == Mode.WAIT_VEHICLE and self.vehicle_t_s is not None:
+            out += self._to(Mode.WAIT_TARGET, "vehicle state and heartbeat received")
+        return out
+
+    def on_attitude(self, a: ev.Attitude) -> list[Action]:
+        self.attitude = a
+        return []
+
+    def on_home(self, h: ev.HomePosition) -> list[Action]:
+        first = self.home is None
+        self.home = h
+        return [Notice(f"home {h.lat_deg:.7f} {h.lon_deg:.7f} {h.alt_m:.1f} m")] if first else []
+
+    def on_gimbal(self, g: ev.GimbalAttitude) -> list[Action]:
+        self.gimbal = g
+        return []
+
+    def _pose_at(self, t_s: float) -> detections.VehiclePose | None:
+        if not self.poses:
+            return None
+        return min(self.poses, key=lambda p: abs(p.t_s - t_s)).pose
+
+    def on_detection(self, det: ev.ImageDetection | ev.GeoDetection | ev.FollowTarget) -> list[Action]:
+        """A detection from an allowed camera/vision component: to a measurement, to the filter."""
+        if self.vehicle_t_s is None:
+            self.counters.detections_dropped += 1
+            return []
+        cam = self.cfg.camera
+        m: Measurement | None = None
+        if isinstance(det, ev.ImageDetection):
+            t_s = self.vehicle_t_s - cam.latency_s
+            pose = self._pose_at(t_s)
+            if pose is not None:
+                if self.gimbal is not None:
+                    r = detections.camera_to_ned_gimbal(self.gimbal.q, self.gimbal.flags, pose.yaw_rad)
+                else:
+                    r = detections.camera_to_ned_fixed(pose, cam)
+                m = detections.image_point_to_measurement(
+                    t_s, det.point_x, det.point_y, r, pose, cam, self._home_down_m()
+                )
+        elif self.home is not None:
+            home = detections.Home(
+                self.home.lat_deg,
+                self.home.lon_deg,
+                self.home.alt_m,
+                self.home.north_m,
+                self.home.east_m,
+                self.home.down_m,
+            )
+            if isinstance(det, ev.GeoDetection):
+                m = detections.geo_to_measurement(
+                    self.vehicle_t_s - cam.latency_s,
+                    det.lat_e7,
+                    det.lon_e7,
+                    det.alt_m,
+                    det.h_acc_m,
+                    det.vel_ned_m_s,
+                    det.vel_acc_m_s,
+                    home,
+                    cam,
+                )
+            else:
+                t_s = detections.follow_target_time(det.timestamp_ms, self.vehicle_t_s, cam.latency_s)
+                m = detections.follow_target_to_measurement(
+                    t_s,
+                    det.est_capabilities,
+                    det.lat_e7,
+                    det.lon_e7,
+                    det.alt_m,
+                    det.vel_ned_m_s,
+                    det.position_cov,
+                    home,
+                    cam,
+                )
+        if m is None:
+            self.counters.detections_dropped += 1
+            return []
+        self.counters.detections += 1
+        result = self.est.update(m)
+        self.counters.estimator[result] = self.counters.estimator.get(result, 0) + 1
+        return []
+
+    def on_local_position(self, lp: ev.LocalPosition, wall_s: float) -> list[Action]:
+        """New vehicle state: the control step (at most setpoint_rate_hz of vehicle time)."""
+        out: list[Action] = []
+        if self.vehicle_t_s is not None and lp.t_s < self.vehicle_t_s - 1.0:
+            out.append(Notice("vehicle time went back (autopilot reboot?): filter reset", 4))
+            self.est.reset()
+            self.poses.clear()
+            self.last_step_t_s = None
+        self.vehicle_t_s = lp.t_s
+        self.last_state_wall_s = wall_s
+        att = self.attitude
+        roll, pitch, yaw = (att.roll_rad, att.pitch_rad, att.yaw_rad) if att else (0.0, 0.0, 0.0)
+        if att is None:
+            return out  # no heading yet: the law cannot run
+        pose = detections.VehiclePose(lp.north_m, lp.east_m, lp.down_m, roll, pitch, yaw)
+        self.poses.append(_Pose(lp.t_s, pose))
+        while self.poses and self.poses[0].t_s < lp.t_s - POSE_HISTORY_S:
+            self.poses.popleft()
+        if self.mode == Mode.WAIT_VEHICLE:
+            if self.last_heartbeat_wall_s is None:
+                return out
+            out += self._to(Mode.WAIT_TARGET, "vehicle state and heartbeat received")
+        if self.mode not in STREAMING and not (self.mode == Mode.PILOT and self.cfg.tracker.retake_control):
+            return out
+        # Rate: one step per period of vehicle time (1 ms slack for time_boot_ms rounding).
+        if self.last_step_t_s is not None and lp.t_s - self.last_step_t_s < self.period_s - 1e-3:
+            return out
+        dt_s = lp.t_s - self.last_step_t_s if self.last_step_t_s is not None else 0.0
+        self.last_step_t_s = lp.t_s
+        out += self._step(lp, pose, dt_s, wall_s)
+        return out
+
+    def _target_mode(self, t_s: float) -> tuple[Mode, Estimate | None]:
+        est = self.est.estimate(t_s + self.cfg.tracker.prediction_lead_s)
+        if est is None:
+            return (Mode.WAIT_TARGET if self.mode == Mode.WAIT_TARGET else Mode.HOLD), None
+        age = t_s - est.last_update_s
+        tc = self.cfg.tracker
+        if est.is_lost or age > max(tc.coast_s, tc.detection_timeout_s):
+            return Mode.HOLD, None
+        if age > tc.detection_timeout_s:
+            return Mode.COAST, est
+        return Mode.TRACK, est
+
+    def _step(
+        self, lp: ev.LocalPosition, pose: detections.VehiclePose, dt_s: float, wall_s: float
+    ) -> list[Action]:
+        out: list[Action] = []
+        self.counters.control_steps += 1
+        mode, est = self._target_mode(lp.t_s)
+        if self.mode == Mode.PILOT:
+            # retake_control: resume only when the target is tracked again.
+            if mode != Mode.TRACK:
+                return out
+            out += self._to(Mode.TRACK, "target tracked; retaking control (retake_control)")
+        else:
+            why = {
+                Mode.TRACK: "target acquired" if self.mode == Mode.WAIT_TARGET else "reacquired",
+                Mode.COAST: "no detection; following the prediction",
+                Mode.HOLD: "target lost; holding position",
+                Mode.WAIT_TARGET: "",
+            }[mode]
+            out += self._to(mode, why)
+        lp_ = self.cfg.limits
+        own = law.OwnState(pose.north_m, pose.east_m, pose.yaw_rad)
+        target = est.target if est is not None else None
+        if target is not None and not est.heading_valid:
+            target = replace(target, speed=0.0, yaw_rate=0.0)
+        out_law: law.LawOutput | None = None
+        cmd = limits.ZERO
+        if target is not None:
+            try:
+                out_law = law.compute(own, limits.stationary_target(target, lp_), self.cfg.law)
+                cmd = limits.Command(out_law.vx, out_law.vy, out_law.yaw_rate)
+            except ValueError:
+                self.counters.law_errors += 1
+        cmd = limits.apply(
+            cmd,
+            self.prev_cmd,
+            dt_s,
+            law.wrap_pi(pose.yaw_rad - self.prev_yaw),
+            out_law.e2 if out_law else 0.0,
+            out_law.distance if out_law else math.inf,
+            lp_,
+        )
+        self.prev_cmd, self.prev_yaw = cmd, pose.yaw_rad
+        vc = self.cfg.vehicle
+        height_m = self._home_down_m() - pose.down_m
+        vz = -vc.altitude_gain_1_s * (vc.altitude_m - height_m)
+        vz = min(max(vz, -vc.max_climb_m_s), vc.max_climb_m_s)
+        sp = Setpoint(cmd.vx, cmd.vy, vz, cmd.yaw_rate, lp.time_boot_ms)
+        out.append(sp)
+        self.last_setpoint, self.last_send_wall_s = sp, wall_s
+        self.counters.setpoints += 1
+        if self.stream_start_t_s is None:
+            self.stream_start_t_s = lp.t_s
+        out += self._engage(lp.t_s)
+        rec = Record(
+            lp.t_s,
+            self.mode.value,
+            pose.north_m,
+            pose.east_m,
+            pose.down_m,
+            pose.yaw_rad,
+            target.north if target else math.nan,
+            target.east if target else math.nan,
+            target.heading if target else math.nan,
+            target.speed if target else math.nan,
+            target.yaw_rate if target else math.nan,
+            out_law.distance if out_law else math.nan,
+            out_law.e1 if out_law else math.nan,
+            out_law.e2 if out_law else math.nan,
+            out_law.e3 if out_law else math.nan,
+            out_law.gamma if out_law else math.nan,
+            cmd.vx,
+            cmd.vy,
+            vz,
+            cmd.yaw_rate,
+            self.engaged,
+        )
+        self.last_record = rec
+        out.append(rec)
+        tm = self.cfg.telemetry
+        named_due = lp.t_s - self.last_named_t_s >= 1.0 / tm.named_value_rate_hz - 1e-3
+        if out_law is not None and tm.named_value_float and named_due:
+            self.last_named_t_s = lp.t_s
+            values = (("d", out_law.distance), ("e1", out_law.e1), ("e2", out_law.e2))
+            out.append(NamedValues(lp.time_boot_ms, values))
+        if self.cfg.tracker.gimbal == "track" and target is not None:
+            out += self._point_gimbal(lp.t_s, pose, target)
+        if self.last_summary_t_s is None:
+            self.last_summary_t_s = lp.t_s
+        elif lp.t_s - self.last_summary_t_s >= tm.summary_period_s:
+            self.last_summary_t_s = lp.t_s
+            out.append(Notice(self.summary(), 7))  # DEBUG: not worth a GCS popup
+        return out
+
+    def _engage(self, t_s: float) -> list[Action]:
+        """engage = auto: ask for OFFBOARD/GUIDED once the target is tracked and setpoints flow."""
+        if (
+            not self.engage_auto
+            or self.engaged
+            or self.requested is not None
+            or self.offboard_refused
+            or self.mode != Mode.TRACK
+            or self.flavour is None
+            or self.stream_start_t_s is None
+            or t_s - self.stream_start_t_s < self.flavour.stream_before_engage_s
+        ):
+            return []
+        self.requested = "offboard"
+        return [RequestMode("offboard"), Notice(f"requesting {self.flavour.offboard_name}")]
+
+    def _point_gimbal(
+        self, t_s: float, pose: detections.VehiclePose, target: law.TargetState
+    ) -> list[Action]:
+        out: list[Action] = []
+        if not self.gimbal_taken:
+            self.gimbal_taken = True
+            out.append(GimbalTake())
+        if t_s - self.last_gimbal_t_s < 0.1:  # 10 Hz is plenty for a gimbal's own loop
+            return out
+        self.last_gimbal_t_s = t_s
+        dn, de = target.north - pose.north_m, target.east - pose.east_m
+        height = self._home_down_m() - pose.down_m
+        pitch = -math.atan2(height, max(math.hypot(dn, de), 1e-3))
+        yaw = law.wrap_pi(math.atan2(de, dn) - pose.yaw_rad)
+        out.append(GimbalPoint(pitch, yaw))
+        return out
+
+    def on_timer(self, wall_s: float) -> list[Action]:
+        """Wall clock, at setpoint_rate_hz: link timeout, and the setpoint stream's watchdog."""
+        out: list[Action] = []
+        tc = self.cfg.tracker
+        if (
+            self.last_heartbeat_wall_s is not None
+            and self.mode != Mode.LINK_LOST
+            and wall_s - self.last_heartbeat_wall_s > tc.link_timeout_s
+        ):
+            self.engaged = False
+            return self._to(Mode.LINK_LOST, f"no heartbeat for {tc.link_timeout_s:g} s; stopped")
+        if self.mode not in STREAMING or self.last_setpoint is None:
+            return out
+        if self.last_send_wall_s is not None and wall_s - self.last_send_wall_s < self.period_s:
+            return out
+        sp = self.last_setpoint
+        stale = self.last_state_wall_s is None or wall_s - self.last_state_wall_s > tc.state_timeout_s
+        if stale:
+            # Vehicle state stopped: do not keep flying the last command blind.
+            sp = replace(sp, vx=0.0, vy=0.0, vz=0.0, yaw_rate=0.0)
+        self.last_setpoint = sp
+        self.last_send_wall_s = wall_s
+        self.counters.watchdog_setpoints += 1
+        out.append(sp)
+        return out
+
+    def on_command_failed(self, kind: str, reason: str) -> list[Action]:
+        """A mode request refused or unanswered after its retries."""
+        if kind == "offboard":
+            self.offboard_refused = True
+        self.requested = None
+        return [Notice(f"request {kind} failed: {reason}", 3)]
+
+    def shutdown(self) -> list[Action]:
+        """SIGINT/SIGTERM: a zero-velocity setpoint and, if we had control, the hold mode."""
+        out: list[Action] = [Notice("shutting down")]
+        stamp = self.last_setpoint.time_boot_ms if self.last_setpoint else 0
+        if self.mode not in (Mode.PILOT, Mode.LINK_LOST):
+            out.append(Setpoint(0.0, 0.0, 0.0, 0.0, stamp))
+        if self.engaged:
+            self.requested = "hold"
+            out.append(RequestMode("hold"))
+        return out
+
+    def summary(self) -> str:
+        r = self.last_record
+        est = ", ".join(f"{k} {v}" for k, v in sorted(self.counters.estimator.items()))
+        if r is None:
+            return f"{self.mode.value}: no control step yet"
+        return (
+            f"{self.mode.value} t={r.t_s:.1f}s d={r.distance:.1f}m e1={r.e1:+.2f}m "
+            f"e2={math.degrees(r.e2):+.1f}deg v_t={r.target_speed:.1f}m/s "
+            f"engaged={r.engaged} setpoints={self.counters.setpoints} "
+            f"detections={self.counters.detections} dropped={self.counters.detections_dropped}"
+            f" [{est}]"
+        )
