@@ -159,6 +159,7 @@ class Tracker:
         self.custom_mode: int | None = None
         self.armed = False
         self.engaged = False  # the autopilot is in OFFBOARD/GUIDED with us in command
+        self.standby = False  # SITL bring-up in progress: no setpoints, no engagement
         self.requested: str | None = None  # the mode we last asked for ("offboard"/"hold")
         self.offboard_refused = False
         self.last_heartbeat_wall_s: float | None = None
@@ -218,7 +219,7 @@ class Tracker:
         if changed:
             out.append(Notice(f"vehicle mode {name}{' (armed)' if hb.armed else ''}"))
         offboard = self.flavour.is_offboard(hb.custom_mode)
-        if offboard and not self.engaged and self.mode in STREAMING:
+        if offboard and not self.engaged and not self.standby and self.mode in STREAMING:
             # Our own request or the pilot selecting it: either way we are now in command.
             self.engaged = True
             self.requested = None
@@ -333,7 +334,8 @@ class Tracker:
             if self.last_heartbeat_wall_s is None:
                 return out
             out += self._to(Mode.WAIT_TARGET, "vehicle state and heartbeat received")
-        if self.mode not in STREAMING and not (self.mode == Mode.PILOT and self.cfg.tracker.retake_control):
+        retaking = self.mode == Mode.PILOT and self.cfg.tracker.retake_control
+        if self.standby or (self.mode not in STREAMING and not retaking):
             return out
         # Rate: one step per period of vehicle time (1 ms slack for time_boot_ms rounding).
         if self.last_step_t_s is not None and lp.t_s - self.last_step_t_s < self.period_s - 1e-3:
@@ -492,7 +494,7 @@ class Tracker:
         ):
             self.engaged = False
             return self._to(Mode.LINK_LOST, f"no heartbeat for {tc.link_timeout_s:g} s; stopped")
-        if self.mode not in STREAMING or self.last_setpoint is None:
+        if self.standby or self.mode not in STREAMING or self.last_setpoint is None:
             return out
         if self.last_send_wall_s is not None and wall_s - self.last_send_wall_s < self.period_s:
             return out

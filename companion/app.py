@@ -1,0 +1,256 @@
+"""The asyncio shell around the pure core: backend events -> tracker -> actions -> backend.
+
+One receive path per link (the backend's transports call back into the loop, nothing polls),
+one wall-clock timer at setpoint_rate_hz for the watchdog and the link timeout, the
+backend's 1 Hz HEARTBEAT. The control step itself runs inside the tracker on each new
+LOCAL_POSITION_NED. Commands that wait for an ACK run as tasks so the stream never stalls.
+SIGINT/SIGTERM: the tracker's shutdown actions (zero setpoint, hold mode if in control),
+then exit 0.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import signal
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from companion import tracker as tr
+from companion.autopilot import events as ev
+from companion.autopilot.backend import Backend
+from companion.telemetry import Telemetry
+
+log = logging.getLogger("companion")
+
+SHUTDOWN_TIMEOUT_S = 5.0  # the hold-mode request at shutdown gets this long, retries included
+BRINGUP_POLL_S = 0.5  # how often the SITL bring-up re-checks a condition it waits for
+
+
+@dataclass(frozen=True, slots=True)
+class Bringup:
+    """--arm --takeoff ALT: arm and take off before tracking (SITL)."""
+
+    height_m: float
+    timeout_s: float = 120.0
+
+
+class App:
+    """Wires a backend, a tracker and telemetry together; run() until a stop signal."""
+
+    def __init__(
+        self,
+        backend: Backend,
+        tracker: tr.Tracker,
+        telemetry: Telemetry,
+        bringup: Bringup | None = None,
+    ) -> None:
+        self.backend = backend
+        self.tracker = tracker
+        self.telemetry = telemetry
+        self.bringup = bringup
+        self.stop = asyncio.Event()
+        self.readiness = ev.ArmReadiness()
+        self.heartbeat_seen = asyncio.Event()
+        self.mode_changed = asyncio.Event()
+        self.home: ev.HomePosition | None = None
+        self.height_m: float | None = None
+        self.statustexts: list[str] = []
+        self._tasks: set[asyncio.Task[Any]] = set()
+        self._mode_tasks: set[asyncio.Task[Any]] = set()
+        self.closing = False
+
+    # ---- events --------------------------------------------------------------------
+
+    def on_event(self, e: ev.Event, wall_s: float) -> None:
+        t = self.tracker
+        actions: list[tr.Action] = []
+        match e:
+            case ev.LocalPosition():
+                home_down = self.home.down_m if self.home else 0.0
+                self.height_m = home_down - e.down_m
+                actions = t.on_local_position(e, wall_s)
+            case ev.Attitude():
+                actions = t.on_attitude(e)
+            case ev.Heartbeat():
+                before = t.custom_mode
+                actions = t.on_heartbeat(e, wall_s)
+                self.heartbeat_seen.set()
+                if before != t.custom_mode:
+                    self.mode_changed.set()
+            case ev.HomePosition():
+                self.home = e
+                actions = t.on_home(e)
+            case ev.GimbalAttitude():
+                actions = t.on_gimbal(e)
+            case ev.ImageDetection() | ev.GeoDetection() | ev.FollowTarget():
+                actions = t.on_detection(e)
+            case ev.ArmReadiness():
+                self.readiness = ev.ArmReadiness(
+                    e.prearm_ok if e.prearm_ok is not None else self.readiness.prearm_ok,
+                    e.ekf_flags if e.ekf_flags is not None else self.readiness.ekf_flags,
+                    e.gps_fix_type if e.gps_fix_type is not None else self.readiness.gps_fix_type,
+                )
+            case ev.StatusText():
+                self.statustexts.append(e.text)
+                log.info("autopilot: %s", e.text)
+            case ev.CommandAck():
+                pass
+        self.execute(actions, wall_s)
+
+    def execute(self, actions: list[tr.Action], wall_s: float) -> None:
+        for a in actions:
+            match a:
+                case tr.Setpoint():
+                    self.backend.send_setpoint(a)
+                    self.telemetry.rate.sent(wall_s)
+                case tr.Record():
+                    self.telemetry.record(a, wall_s)
+                case tr.NamedValues():
+                    self.backend.named_values(a)
+                case tr.GimbalPoint():
+                    self.backend.gimbal_point(a)
+                case tr.Notice():
+                    self.telemetry.clear_line()
+                    level = logging.DEBUG if a.severity >= 7 else logging.INFO
+                    log.log(logging.WARNING if a.severity <= 4 else level, "%s", a.text)
+                    if a.severity < 7:
+                        self.backend.statustext(a.text, a.severity)
+                case tr.RequestMode():
+                    task = self._spawn(self._request_mode(a.kind))
+                    self._mode_tasks.add(task)
+                    task.add_done_callback(self._mode_tasks.discard)
+                case tr.GimbalTake():
+                    self._spawn(self._gimbal_take())
+
+    def _spawn(self, coro: Any) -> asyncio.Task[Any]:
+        task = asyncio.get_running_loop().create_task(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+        return task
+
+    async def _request_mode(self, kind: str) -> bool:
+        flavour = self.tracker.flavour
+        if flavour is None:
+            return False
+        ok, reason = await self.backend.set_mode(flavour, kind)
+        if not ok and not self.closing:
+            self.execute(self.tracker.on_command_failed(kind, reason), time.monotonic())
+        return ok
+
+    async def _gimbal_take(self) -> None:
+        ok, reason = await self.backend.gimbal_take()
+        if not ok:
+            log.warning("gimbal: could not take control: %s", reason)
+
+    async def _timer(self) -> None:
+        period = self.tracker.period_s
+        while True:
+            await asyncio.sleep(period)  # the watchdog's own period (wall clock by design)
+            self.execute(self.tracker.on_timer(time.monotonic()), time.monotonic())
+
+    # ---- bring-up (SITL: --arm --takeoff) ---------------------------------------------
+
+    async def _wait_for(self, what: str, cond: Any, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while not cond():
+            if time.monotonic() > deadline:
+                raise TimeoutError(what)
+            self.mode_changed.clear()
+            # Woken by a mode change, or re-checked every BRINGUP_POLL_S for the other signals.
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self.mode_changed.wait(), BRINGUP_POLL_S)
+
+    async def _bringup(self, b: Bringup) -> None:
+        t = self.tracker
+        t.standby = True
+        await asyncio.wait_for(self.heartbeat_seen.wait(), b.timeout_s)
+        flavour = t.flavour
+        assert flavour is not None  # set by the first heartbeat
+        log.info("bring-up: waiting until %s can arm", flavour.name)
+        await self._wait_for(
+            "autopilot ready to arm",
+            lambda: flavour.arm_blocker(self.readiness) is None and self.home is not None,
+            b.timeout_s,
+        )
+        for attempt in range(t.cfg.tracker.command_retries + 1):
+            if flavour.name == "ardupilot":
+                # GUIDED first (ArduCopter takes off only in GUIDED), confirmed in HEARTBEAT:
+                # a fresh ArduPilot can revert it to STABILIZE as it finishes booting.
+                ok, reason = await self.backend.set_mode(flavour, "offboard")
+                if ok:
+                    with contextlib.suppress(TimeoutError):
+                        await self._wait_for(
+                            "GUIDED in HEARTBEAT",
+                            lambda: t.custom_mode is not None and flavour.is_offboard(t.custom_mode),
+                            3.0,
+                        )
+                if t.custom_mode is None or not flavour.is_offboard(t.custom_mode):
+                    log.warning("bring-up: GUIDED not confirmed (%s), retrying", reason or "reverted")
+                    continue
+            ok, reason = await self.backend.arm()
+            if not ok:
+                log.warning("bring-up: arming refused: %s (attempt %d)", reason, attempt + 1)
+                await asyncio.sleep(1.0)  # let the autopilot's state settle before asking again
+                continue
+            assert self.home is not None
+            ok, reason = await self.backend.takeoff(flavour, b.height_m, self.home.alt_m)
+            if ok:
+                break
+            log.warning("bring-up: takeoff refused: %s (attempt %d)", reason, attempt + 1)
+        else:
+            raise TimeoutError("arm and takeoff refused after retries")
+        await self._wait_for(
+            "takeoff height", lambda: (self.height_m or 0.0) >= 0.9 * b.height_m, b.timeout_s
+        )
+        log.info("bring-up: at %.1f m; tracking", self.height_m or 0.0)
+        t.engage_auto = True
+        t.standby = False
+        if t.custom_mode is not None and flavour.is_offboard(t.custom_mode):
+            # ArduPilot is already in GUIDED: engaged from the next heartbeat on.
+            t.requested = "offboard"
+
+    # ---- run -----------------------------------------------------------------------
+
+    async def run(self) -> int:
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.add_signal_handler(sig, self.stop.set)
+        await self.backend.start(self.on_event)
+        timer = self._spawn(self._timer())
+        rc = 0
+        try:
+            if self.bringup is not None:
+                bring = self._spawn(self._bringup(self.bringup))
+                stop_wait = self._spawn(self.stop.wait())
+                await asyncio.wait({bring, stop_wait}, return_when=asyncio.FIRST_COMPLETED)
+                if bring.done() and bring.exception() is not None:
+                    log.error("bring-up failed: %s", bring.exception())
+                    rc = 1
+                    self.stop.set()
+            await self.stop.wait()
+        finally:
+            self.closing = True
+            timer.cancel()
+            self.execute(self.tracker.shutdown(), time.monotonic())
+            holds = [t for t in self._mode_tasks if not t.done()]
+            if holds:
+                with contextlib.suppress(TimeoutError):
+                    await asyncio.wait_for(asyncio.gather(*holds), SHUTDOWN_TIMEOUT_S)
+            for task in list(self._tasks):
+                task.cancel()
+            for task in list(self._tasks):
+                with contextlib.suppress(asyncio.CancelledError, Exception):
+                    await task
+            log.info("%s", self.tracker.summary())
+            counters = self.backend.counters()
+            log.info("counters: %s", ", ".join(f"{k}={v}" for k, v in counters.items() if v))
+            self.telemetry.close()
+            await self.backend.close()
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                with contextlib.suppress(NotImplementedError, RuntimeError):
+                    loop.remove_signal_handler(sig)
+        return rc

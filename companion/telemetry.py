@@ -1,0 +1,100 @@
+"""Observability of a run: the controller CSV, the live status line, the setpoint rate.
+
+The .tlog of all MAVLink is written by the links (companion.link.tlog); this module writes
+`controller.csv` (one row per control step: tracker.Record's fields) next to it, and on a
+terminal redraws one status line (mode, d, e2, target speed, setpoint rate) a few times a
+second of wall time.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import sys
+from collections import deque
+from dataclasses import astuple, fields
+from pathlib import Path
+from typing import Any, TextIO
+
+from companion.tracker import Record
+
+CSV_NAME = "controller.csv"
+TLOG_NAME = "mavlink.tlog"
+STATUS_PERIOD_S = 0.25
+CSV_COLUMNS = tuple(f.name for f in fields(Record))
+
+
+class SetpointRate:
+    """Setpoints per second of wall time over the last second."""
+
+    def __init__(self) -> None:
+        self._times: deque[float] = deque()
+
+    def sent(self, wall_s: float) -> None:
+        self._times.append(wall_s)
+        while self._times and self._times[0] < wall_s - 1.0:
+            self._times.popleft()
+
+    def hz(self, wall_s: float) -> float:
+        while self._times and self._times[0] < wall_s - 1.0:
+            self._times.popleft()
+        return float(len(self._times))
+
+
+class Telemetry:
+    def __init__(self, log_dir: Path | None, live: bool | None = None, stream: TextIO | None = None):
+        self.stream = stream or sys.stderr
+        self.live = self.stream.isatty() if live is None else live
+        self.rate = SetpointRate()
+        self._last_status_wall_s = -math.inf
+        self._csv_file: TextIO | None = None
+        self._csv: Any = None  # csv.writer has no public type
+        if log_dir is not None:
+            log_dir.mkdir(parents=True, exist_ok=True)
+            self._csv_file = (log_dir / CSV_NAME).open("w", newline="", encoding="utf-8")
+            self._csv = csv.writer(self._csv_file)
+            self._csv.writerow(CSV_COLUMNS)
+
+    def record(self, rec: Record, wall_s: float) -> None:
+        if self._csv is not None:
+            self._csv.writerow(astuple(rec))
+        if self.live and wall_s - self._last_status_wall_s >= STATUS_PERIOD_S:
+            self._last_status_wall_s = wall_s
+            self.stream.write("\r" + status_line(rec, self.rate.hz(wall_s)) + "\x1b[K")
+            self.stream.flush()
+
+    def clear_line(self) -> None:
+        """Before a log line on a terminal: leave the status line."""
+        if self.live:
+            self.stream.write("\r\x1b[K")
+
+    def close(self) -> None:
+        if self.live:
+            self.stream.write("\n")
+        if self._csv_file is not None:
+            self._csv_file.close()
+
+
+def status_line(rec: Record, rate_hz: float) -> str:
+    return (
+        f"{rec.mode:<11} t={rec.t_s:7.1f}s d={rec.distance:5.1f}m "
+        f"e2={math.degrees(rec.e2):+6.1f}deg v_t={rec.target_speed:4.1f}m/s "
+        f"setpoints={rate_hz:4.0f}Hz{' engaged' if rec.engaged else ''}"
+    )
+
+
+def read_csv(path: Path) -> dict[str, list[float | str]]:
+    """controller.csv back as columns: floats, except mode (str)."""
+    with path.open(newline="", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    out: dict[str, list[float | str]] = {c: [] for c in CSV_COLUMNS}
+    for row in rows:
+        for c in CSV_COLUMNS:
+            v = row[c]
+            if c == "mode":
+                out[c].append(v)
+            elif c == "engaged":
+                out[c].append(1.0 if v == "True" else 0.0)
+            else:
+                out[c].append(float(v))
+    return out
