@@ -1,0 +1,44 @@
+"""The laws the app can fly, by name: ``make_controller(name, law_params, limit_params)``.
+
+Names (``[law] law = ...`` in the config): ``paper`` (Xin & Fang 2011 as written),
+``ardupilot-follow`` (ArduCopter FOLLOW mode), ``px4-follow`` (PX4 Follow Target) and
+``paper-plus`` (the paper's law with acceleration relief). Each returns a
+``companion.controller.Controller``; the baselines take their follow distance from the
+law's R so that every law is asked for the same geometry. The interface is documented in
+companion/controller.py.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from companion.baselines.ardupilot_follow import ArduPilotFollow, ArduPilotFollowParams
+from companion.baselines.paper_plus import PaperPlus, PaperPlusParams
+from companion.baselines.px4_follow import Px4Follow, Px4FollowParams
+from companion.controller import Controller, PaperController
+from companion.law import LawParams
+from companion.limits import LimitParams
+
+__all__ = [
+    "NAMES",
+    "ArduPilotFollowParams",
+    "PaperPlusParams",
+    "Px4FollowParams",
+    "make_controller",
+]
+
+NAMES = ("paper", "ardupilot-follow", "px4-follow", "paper-plus")
+
+
+def make_controller(name: str, params: LawParams, limit_params: LimitParams | None = None) -> Controller:
+    """A fresh controller for the law called name; ValueError naming the choices if unknown."""
+    limit_params = limit_params or LimitParams()
+    if name == "paper":
+        return PaperController(params, limit_params)
+    if name == "ardupilot-follow":
+        return ArduPilotFollow(replace(ArduPilotFollowParams(), offset_behind_m=params.R))
+    if name == "px4-follow":
+        return Px4Follow(replace(Px4FollowParams(), flw_tgt_dst_m=params.R))
+    if name == "paper-plus":
+        return PaperPlus(params, limit_params)
+    raise ValueError(f"unknown law {name!r}: expected one of {', '.join(NAMES)}")
