@@ -1,0 +1,126 @@
+"""Detections to measurements, checked against the plant's own, independent camera model."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymap3d
+import pytest
+
+from companion import detections as det
+from companion.config import CameraConfig
+from sim_bridge.camera import project
+from sim_bridge.gimbal import GimbalPose, camera_to_ned, quaternion
+from sim_bridge.scenario import Camera
+from sim_bridge.vehicle import VehicleState
+
+CAM = CameraConfig()
+SIM_CAM = Camera()  # same intrinsics as CameraConfig's defaults
+HOME = det.Home(47.397742, 8.545594, 488.0)
+
+
+def _pose(v: VehicleState) -> det.VehiclePose:
+    return det.VehiclePose(v.north, v.east, v.down, v.roll, v.pitch, v.yaw)
+
+
+@pytest.mark.parametrize(
+    ("roll", "pitch", "yaw", "pan", "tilt", "tn", "te"),
+    [
+        (0.0, 0.0, 0.0, 0.0, 45.0, 10.0, 0.0),
+        (5.0, -8.0, 30.0, 0.0, 45.0, 12.0, 9.0),
+        (-10.0, 4.0, -120.0, 20.0, 35.0, -9.0, -15.0),
+    ],
+)
+def test_fixed_mount_ray_meets_the_ground_where_the_plant_projected_the_target(
+    roll: float, pitch: float, yaw: float, pan: float, tilt: float, tn: float, te: float
+) -> None:
+    v = VehicleState(north=1.0, east=2.0, down=-10.0, roll=math.radians(roll), pitch=math.radians(pitch),
+                     yaw=math.radians(yaw))  # fmt: skip
+    pose = GimbalPose(math.radians(pan), math.radians(tilt))
+    px = project(SIM_CAM, v, pose, tn, te, 0.0)
+    assert px is not None and 0 <= px[0] <= 1 and 0 <= px[1] <= 1
+    cam = CameraConfig(pan_deg=pan, tilt_deg=tilt)
+    r = det.camera_to_ned_fixed(_pose(v), cam)
+    m = det.image_point_to_measurement(3.0, px[0], px[1], r, _pose(v), cam)
+    assert m is not None
+    assert (m.north, m.east) == (pytest.approx(tn, abs=1e-6), pytest.approx(te, abs=1e-6))
+    assert m.t_s == 3.0 and m.vel is None
+
+
+def test_gimbal_quaternion_in_earth_frame_gives_the_same_point() -> None:
+    v = VehicleState(north=0.0, east=0.0, down=-12.0, roll=0.05, pitch=-0.1, yaw=0.7)
+    pose = GimbalPose(0.3, math.radians(50))
+    r_true = camera_to_ned(v.roll, v.pitch, v.yaw, pose.pan, pose.tilt)
+    q = quaternion(r_true)
+    r = det.camera_to_ned_gimbal(q, det.GIMBAL_FLAG_YAW_IN_EARTH_FRAME, v.yaw)
+    np.testing.assert_allclose(r, r_true, atol=1e-9)
+    # The same camera attitude, yaw reported relative to the vehicle's heading.
+    q_rel = quaternion(det._rot_z(-v.yaw) @ r_true)
+    r2 = det.camera_to_ned_gimbal(q_rel, det.GIMBAL_FLAG_YAW_IN_VEHICLE_FRAME, v.yaw)
+    np.testing.assert_allclose(r2, r_true, atol=1e-9)
+
+
+def test_covariance_grows_with_range_and_pixel_noise() -> None:
+    pose = det.VehiclePose(0.0, 0.0, -10.0, 0.0, 0.0, 0.0)
+    r = det.camera_to_ned_fixed(pose, CAM)
+    near = det.image_point_to_measurement(0.0, 0.5, 0.5, r, pose, CAM)
+    far = det.image_point_to_measurement(0.0, 0.5, 0.1, r, pose, CAM)  # toward the horizon
+    noisy = det.image_point_to_measurement(0.0, 0.5, 0.5, r, pose, CameraConfig(noise_px=20.0))
+    assert near is not None and far is not None and noisy is not None
+    assert far.north > near.north
+    assert np.linalg.det(far.cov_pos) > 4 * np.linalg.det(near.cov_pos)
+    assert np.trace(noisy.cov_pos) > np.trace(near.cov_pos)
+    assert np.all(np.linalg.eigvalsh(near.cov_pos) > 0)
+    # Range along the line of sight is the long axis.
+    w, vecs = np.linalg.eigh(far.cov_pos)
+    assert abs(vecs[:, np.argmax(w)][0]) > 0.9
+
+
+@pytest.mark.parametrize(("px", "py"), [(0.5, 0.0), (math.nan, 0.5), (1.5, 0.5), (-0.1, 0.5)])
+def test_rays_that_miss_the_ground_or_bad_points_give_nothing(px: float, py: float) -> None:
+    pose = det.VehiclePose(0.0, 0.0, -10.0, 0.0, 0.0, 0.0)
+    cam = CameraConfig(tilt_deg=20.0)  # the top of a 50 deg image looks above the horizon
+    r = det.camera_to_ned_fixed(pose, cam)
+    assert det.image_point_to_measurement(0.0, px, py, r, pose, cam) is None
+
+
+def test_vehicle_below_ground_gives_nothing() -> None:
+    pose = det.VehiclePose(0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+    r = det.camera_to_ned_fixed(pose, CAM)
+    assert det.image_point_to_measurement(0.0, 0.5, 0.5, r, pose, CAM) is None
+
+
+def test_geo_status_to_local_ned_with_home_offset_and_velocity() -> None:
+    home = det.Home(HOME.lat_deg, HOME.lon_deg, HOME.alt_m, north_m=2.0, east_m=-1.0)
+    lat, lon, _ = pymap3d.ned2geodetic(30.0, -20.0, 0.0, home.lat_deg, home.lon_deg, home.alt_m)
+    m = det.geo_to_measurement(
+        5.0, round(lat * 1e7), round(lon * 1e7), home.alt_m, 0.8, (1.0, 2.0, 0.0), math.nan, home, CAM
+    )
+    assert m is not None
+    assert m.north == pytest.approx(32.0, abs=0.02) and m.east == pytest.approx(-21.0, abs=0.02)
+    np.testing.assert_allclose(m.cov_pos, np.eye(2) * 0.64)
+    assert m.vel == (1.0, 2.0) and m.cov_vel is not None
+
+
+def test_geo_status_without_accuracy_uses_configured_noise_and_no_velocity() -> None:
+    m = det.geo_to_measurement(0.0, 473977420, 85455940, math.nan, math.nan, None, math.nan, HOME, CAM)
+    assert m is not None
+    np.testing.assert_allclose(m.cov_pos, np.eye(2) * CAM.geo_noise_m**2)
+    assert m.vel is None
+    assert det.geo_to_measurement(0.0, 10**10, 0, 0.0, 1.0, None, 1.0, HOME, CAM) is None
+
+
+def test_follow_target_needs_the_position_bit_and_uses_velocity_only_with_its_bit() -> None:
+    args = (473977420, 85455940, 488.0, (3.0, 4.0, 0.0), (0.0, 0.0, 0.0), HOME, CAM)
+    assert det.follow_target_to_measurement(1.0, 0, *args) is None
+    pos_only = det.follow_target_to_measurement(1.0, det.FOLLOW_TARGET_POS, *args)
+    both = det.follow_target_to_measurement(1.0, det.FOLLOW_TARGET_POS | det.FOLLOW_TARGET_VEL, *args)
+    assert pos_only is not None and pos_only.vel is None
+    assert both is not None and both.vel == (3.0, 4.0)
+
+
+def test_follow_target_time_is_its_own_when_on_the_vehicle_clock() -> None:
+    assert det.follow_target_time(12_340, 12.5, 0.05) == pytest.approx(12.34)
+    utc_ms = 1_765_000_000_000
+    assert det.follow_target_time(utc_ms, 12.5, 0.05) == pytest.approx(12.45)
