@@ -14,12 +14,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from companion.baselines import NAMES
 from companion.errors import UsageError
 from companion.law import LawParams
 from companion.limits import LimitParams
 
 AUTOPILOTS = ("auto", "px4", "ardupilot")
-LAWS = ("paper",)
+LAWS = NAMES  # companion.baselines: the paper's law and the baselines
 ESTIMATOR_MODELS = ("imm", "ctrv")
 GIMBAL_MODES = ("fixed", "track")
 ENGAGE_POLICIES = ("pilot", "auto")
@@ -171,9 +172,7 @@ class _Section:
     def done(self) -> None:
         unknown = sorted(set(self.data) - self.used)
         if unknown:
-            raise self._err(
-                unknown[0], self.data[unknown[0]], "no such key (see configs/default.toml)"
-            )
+            raise self._err(unknown[0], self.data[unknown[0]], "no such key (see configs/default.toml)")
 
 
 SECTIONS = ("vehicle", "law", "limits", "estimator", "camera", "tracker", "telemetry")
@@ -183,9 +182,7 @@ def parse_config(data: dict[str, Any], where: str = "config") -> Config:
     """Build a Config from a parsed TOML document; raises UsageError naming the bad key."""
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
-        raise UsageError(
-            f"{where}: [{unknown[0]}]: unknown section, expected one of {', '.join(SECTIONS)}"
-        )
+        raise UsageError(f"{where}: [{unknown[0]}]: unknown section, expected one of {', '.join(SECTIONS)}")
 
     s = _Section(data, "vehicle", where)
     d = VehicleConfig()
@@ -222,17 +219,11 @@ def parse_config(data: dict[str, Any], where: str = "config") -> Config:
     d_lim = LimitParams()
     limits = LimitParams(
         max_speed_m_s=s.number("max_speed_m_s", d_lim.max_speed_m_s, 0.1, 50.0),
-        max_yaw_rate_rad_s=s.angle(
-            "max_yaw_rate_rad_s", d_lim.max_yaw_rate_rad_s, 1e-3, 2 * math.pi
-        ),
+        max_yaw_rate_rad_s=s.angle("max_yaw_rate_rad_s", d_lim.max_yaw_rate_rad_s, 1e-3, 2 * math.pi),
         max_accel_m_s2=s.number("max_accel_m_s2", d_lim.max_accel_m_s2, 0.1, 50.0),
-        max_yaw_accel_rad_s2=s.angle(
-            "max_yaw_accel_rad_s2", d_lim.max_yaw_accel_rad_s2, 1e-3, 8 * math.pi
-        ),
+        max_yaw_accel_rad_s2=s.angle("max_yaw_accel_rad_s2", d_lim.max_yaw_accel_rad_s2, 1e-3, 8 * math.pi),
         min_distance_m=s.number("min_distance_m", d_lim.min_distance_m, 0.1, 100.0),
-        min_target_speed_m_s=s.number(
-            "min_target_speed_m_s", d_lim.min_target_speed_m_s, 0.01, 10.0
-        ),
+        min_target_speed_m_s=s.number("min_target_speed_m_s", d_lim.min_target_speed_m_s, 0.01, 10.0),
     )
     s.done()
 

@@ -26,7 +26,9 @@ from enum import StrEnum
 from companion import detections, law, limits
 from companion.autopilot import events as ev
 from companion.autopilot.flavours import Flavour, flavour_for, flavour_named
+from companion.baselines import make_controller
 from companion.config import Config
+from companion.controller import ControlOutput, OwnMotion, line_of_sight
 from companion.estimator import Estimate, Measurement, TargetEstimator
 
 POSE_HISTORY_S = 2.0  # vehicle poses kept to look up the pose at a detection's capture time
@@ -125,6 +127,29 @@ class Record:
 Action = Setpoint | RequestMode | Notice | GimbalTake | GimbalPoint | NamedValues | Record
 
 
+@dataclass(frozen=True, slots=True)
+class Geometry:
+    """The paper's errors for the record, whatever law flies: d (m), e1, e2, e3 (5), gamma (16)."""
+
+    distance: float
+    e1: float
+    e2: float
+    e3: float
+    gamma: float
+
+
+_NO_GEOMETRY = Geometry(math.nan, math.nan, math.nan, math.nan, math.nan)
+
+
+def _geometry(own: OwnMotion, target: law.TargetState, R: float) -> Geometry:
+    d, e2 = line_of_sight(own, target)
+    if d <= 0.0:
+        return _NO_GEOMETRY
+    theta_d = law.wrap_pi(own.yaw + e2)
+    e3 = law.wrap_pi(target.heading - theta_d)
+    return Geometry(d, R - d, e2, e3, law.gamma_load(target.speed, e3, d))
+
+
 # ---- the tracker ---------------------------------------------------------------------
 
 
@@ -172,6 +197,8 @@ class Tracker:
         self.home: ev.HomePosition | None = None
         self.poses: deque[_Pose] = deque()
         self.prev_cmd: limits.Command | None = None
+        self.controller = make_controller(cfg.law_name, cfg.law, cfg.limits)
+        self.mode_before_step = Mode.WAIT_TARGET
         self.prev_yaw: float = 0.0
         self.last_step_t_s: float | None = None
         self.stream_start_t_s: float | None = None
@@ -377,25 +404,29 @@ class Tracker:
             }[mode]
             out += self._to(mode, why)
         lp_ = self.cfg.limits
-        own = law.OwnState(pose.north_m, pose.east_m, pose.yaw_rad)
+        if mode == Mode.TRACK and self.mode_before_step != Mode.TRACK:
+            self.controller.reset()  # (re)acquired: no shaping state from before the gap
+        self.mode_before_step = mode
+        own = OwnMotion(pose.north_m, pose.east_m, pose.yaw_rad, lp.vn_m_s, lp.ve_m_s)
         target = est.target if est is not None else None
-        if target is not None and not est.heading_valid:
-            target = replace(target, speed=0.0, yaw_rate=0.0)
-        out_law: law.LawOutput | None = None
+        if target is not None and est is not None and not est.heading_valid:
+            target = replace(target, speed=0.0, yaw_rate=0.0)  # no course to follow yet
+        ctl: ControlOutput | None = None
         cmd = limits.ZERO
         if target is not None:
             try:
-                out_law = law.compute(own, limits.stationary_target(target, lp_), self.cfg.law)
-                cmd = limits.Command(out_law.vx, out_law.vy, out_law.yaw_rate)
+                ctl = self.controller.step(own, target, dt_s if dt_s > 0.0 else self.period_s)
+                cmd = limits.Command(ctl.vx, ctl.vy, ctl.yaw_rate)
             except ValueError:
                 self.counters.law_errors += 1
+                ctl = None
         cmd = limits.apply(
             cmd,
             self.prev_cmd,
             dt_s,
             law.wrap_pi(pose.yaw_rad - self.prev_yaw),
-            out_law.e2 if out_law else 0.0,
-            out_law.distance if out_law else math.inf,
+            ctl.bearing_body_rad if ctl else 0.0,
+            ctl.distance_m if ctl else math.inf,
             lp_,
         )
         self.prev_cmd, self.prev_yaw = cmd, pose.yaw_rad
@@ -410,6 +441,7 @@ class Tracker:
         if self.stream_start_t_s is None:
             self.stream_start_t_s = lp.t_s
         out += self._engage(lp.t_s)
+        geo = _geometry(own, target, self.cfg.law.R) if target is not None else _NO_GEOMETRY
         rec = Record(
             lp.t_s,
             self.mode.value,
@@ -422,11 +454,11 @@ class Tracker:
             target.heading if target else math.nan,
             target.speed if target else math.nan,
             target.yaw_rate if target else math.nan,
-            out_law.distance if out_law else math.nan,
-            out_law.e1 if out_law else math.nan,
-            out_law.e2 if out_law else math.nan,
-            out_law.e3 if out_law else math.nan,
-            out_law.gamma if out_law else math.nan,
+            geo.distance,
+            geo.e1,
+            geo.e2,
+            geo.e3,
+            geo.gamma,
             cmd.vx,
             cmd.vy,
             vz,
@@ -437,9 +469,9 @@ class Tracker:
         out.append(rec)
         tm = self.cfg.telemetry
         named_due = lp.t_s - self.last_named_t_s >= 1.0 / tm.named_value_rate_hz - 1e-3
-        if out_law is not None and tm.named_value_float and named_due:
+        if target is not None and tm.named_value_float and named_due:
             self.last_named_t_s = lp.t_s
-            values = (("d", out_law.distance), ("e1", out_law.e1), ("e2", out_law.e2))
+            values = (("d", geo.distance), ("e1", geo.e1), ("e2", geo.e2))
             out.append(NamedValues(lp.time_boot_ms, values))
         if self.cfg.tracker.gimbal == "track" and target is not None:
             out += self._point_gimbal(lp.t_s, pose, target)
