@@ -237,10 +237,11 @@ def parse_scenario(data: dict[str, Any]) -> Scenario:
     tm.done()
 
     th = top.sub("home")
+    hd = Home()  # a slots dataclass: its class attributes are descriptors, not the defaults
     home = Home(
-        lat_deg=th.number("lat_deg", Home.lat_deg, -90.0, 90.0),
-        lon_deg=th.number("lon_deg", Home.lon_deg, -180.0, 180.0),
-        alt_m=th.number("alt_m", Home.alt_m, -500.0, 9000.0),
+        lat_deg=th.number("lat_deg", hd.lat_deg, -90.0, 90.0),
+        lon_deg=th.number("lon_deg", hd.lon_deg, -180.0, 180.0),
+        alt_m=th.number("alt_m", hd.alt_m, -500.0, 9000.0),
     )
     th.done()
 
