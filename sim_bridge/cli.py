@@ -1,0 +1,96 @@
+"""`sim-bridge`: run the MAVLink loopback plant from the command line.
+
+Bad input (scenario, options, a port in use) is one line on stderr and an exit code: 2 for
+bad usage or a bad scenario, 1 when the plant cannot run; never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import sys
+from collections.abc import Sequence
+
+from sim_bridge.scenario import ScenarioError, load_scenario
+from sim_bridge.server import Plant, PlantConfig, parse_listen, parse_out, run_plant
+
+EXIT_USAGE = 2
+EXIT_RUNTIME = 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="sim-bridge",
+        description="MAVLink 2 loopback plant: a PX4 or ArduPilot multicopter, camera, gimbal and target.",
+    )
+    p.add_argument("--scenario", required=True, metavar="FILE", help="scenario TOML")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    p.add_argument(
+        "--listen",
+        metavar="URL",
+        help="udp:HOST:PORT or tcp:HOST:PORT (default: px4 udp:0.0.0.0:14580, ardupilot tcp:0.0.0.0:5760)",
+    )
+    p.add_argument(
+        "--out",
+        metavar="HOST:PORT",
+        action="append",
+        help="UDP destination for all output, repeatable "
+        "(default: px4 127.0.0.1:14540, ardupilot 127.0.0.1:14550)",
+    )
+    pace = p.add_mutually_exclusive_group()
+    pace.add_argument("--speedup", type=float, default=1.0, metavar="N", help="plant time N x wall time")
+    pace.add_argument("--lockstep", action="store_true", help="step only after the client's answer")
+    p.add_argument("--answer-timeout", type=float, default=0.05, metavar="S", help="lockstep wait, wall s")
+    p.add_argument("--airborne", action="store_true", help="start armed and hovering at [vehicle].alt")
+    p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration_s")
+    p.add_argument("--report", metavar="FILE.json", help="write the ground-truth report")
+    p.add_argument("--trace", metavar="FILE.csv", help="write the time series")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        scenario = load_scenario(args.scenario)
+        if args.listen is not None:
+            parse_listen(args.listen)
+        for o in args.out or ():
+            parse_out(o)
+        if not args.speedup > 0.0 or not args.answer_timeout > 0.0:
+            raise ValueError("--speedup and --answer-timeout must be positive")
+        if args.duration is not None and not args.duration > 0.0:
+            raise ValueError("--duration must be positive")
+        config = PlantConfig(
+            autopilot=args.autopilot,
+            listen=args.listen,
+            out=tuple(args.out) if args.out else None,
+            speedup=args.speedup,
+            lockstep=args.lockstep,
+            answer_timeout_s=args.answer_timeout,
+            start_airborne=args.airborne,
+            duration_s=args.duration,
+        )
+    except (ScenarioError, ValueError) as exc:
+        print(f"sim-bridge: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+    def started(plant: Plant) -> None:
+        print(f"sim-bridge: {args.autopilot} plant up, port {plant.bound_port}", file=sys.stderr)
+
+    try:
+        report = asyncio.run(run_plant(scenario, config, args.report, args.trace, on_started=started))
+    except OSError as exc:
+        print(f"sim-bridge: error: cannot open the endpoint ({exc.strerror or exc})", file=sys.stderr)
+        return EXIT_RUNTIME
+    except KeyboardInterrupt:
+        return 130
+    summary = {
+        k: report[k] for k in ("scenario", "autopilot", "duration_s", "distance_m", "offboard_fraction")
+    }
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,92 @@
+"""The plant's clock: fixed physics steps on plant time, paced by the wall or by the client.
+
+Step k is at plant time t = k * dt_s and every MAVLink time field (time_boot_ms, time_usec)
+is plant time: the plant "boots" at its start. Pacing:
+
+- real time (speedup 1) or ``speedup`` N: step k is due at wall start + k * dt_s / N; a plant
+  that fell behind (a freeze, a slow machine) runs the missed steps back to back;
+- ``lockstep``: after sending the state of step k (time_boot_ms T_k) the plant waits until a
+  setpoint stamped time_boot_ms >= T_k arrives (the client's answer), or answer_timeout_s of
+  wall time, then steps. Until the first answer ever arrives the wait is repeated (the state
+  re-sent each time) for up to start_timeout_s, so a client that starts late sees the same run.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+
+class PlantClock:
+    """Plant time and the wall-clock pacing of steps."""
+
+    def __init__(
+        self,
+        dt_s: float,
+        speedup: float = 1.0,
+        lockstep: bool = False,
+        answer_timeout_s: float = 0.05,
+        start_timeout_s: float = 30.0,
+    ) -> None:
+        if not dt_s > 0.0 or not speedup > 0.0:
+            raise ValueError("dt_s and speedup must be positive")
+        self.dt_s = dt_s
+        self.speedup = speedup
+        self.lockstep = lockstep
+        self.answer_timeout_s = answer_timeout_s
+        self.start_timeout_s = start_timeout_s
+        self.step_index = 0
+        self.wall_start_s = time.monotonic()
+        self._answer = asyncio.Event()
+        self._awaited_ms = 0
+        self.answered_once = False
+        self.timeouts = 0
+        self.latencies_s: list[float] = []
+        self._sent_wall_s = 0.0
+
+    @property
+    def t_s(self) -> float:
+        return self.step_index * self.dt_s
+
+    @property
+    def time_boot_ms(self) -> int:
+        return round(self.step_index * self.dt_s * 1000.0)
+
+    def start(self) -> None:
+        self.wall_start_s = time.monotonic()
+
+    def advance(self) -> None:
+        self.step_index += 1
+
+    def wall_elapsed_s(self) -> float:
+        return time.monotonic() - self.wall_start_s
+
+    # --- speed-up pacing -----------------------------------------------------------------
+    async def pace(self) -> None:
+        """Wait for the wall time of the next step (yield at least once, so input is read)."""
+        due = self.wall_start_s + (self.step_index + 1) * self.dt_s / self.speedup
+        await asyncio.sleep(max(0.0, due - time.monotonic()))
+
+    # --- lockstep ------------------------------------------------------------------------
+    def state_sent(self, time_boot_ms: int) -> None:
+        """The state stamped time_boot_ms went out; its answer is awaited from now."""
+        self._awaited_ms = time_boot_ms
+        self._answer.clear()
+        self._sent_wall_s = time.monotonic()
+
+    def setpoint_stamp(self, time_boot_ms: int) -> None:
+        """A setpoint arrived stamped time_boot_ms: the answer if it is not older than the state."""
+        if time_boot_ms >= self._awaited_ms and not self._answer.is_set():
+            self.latencies_s.append(time.monotonic() - self._sent_wall_s)
+            self.answered_once = True
+            self._answer.set()
+
+    async def wait_answer(self, timeout_s: float) -> bool:
+        """True if the answer came within timeout_s of wall time."""
+        if self._answer.is_set():
+            return True
+        try:
+            await asyncio.wait_for(self._answer.wait(), timeout_s)
+        except TimeoutError:
+            return False
+        return True

@@ -1,0 +1,132 @@
+"""The pan-tilt mount: two rate-limited axes fixed to the airframe. Pure, no I/O.
+
+Like the paper's camera it is not stabilised: pan and tilt are relative to the airframe, so
+the camera looks where the vehicle's roll, pitch and yaw point it (see `camera_to_ned`).
+Commands follow GIMBAL_MANAGER_SET_PITCHYAW semantics (pitch negative down, NaN = ignore,
+a rate alone is a rate command); yaw is relative to the vehicle's heading unless the flags ask
+for the earth frame (GIMBAL_MANAGER_FLAGS_YAW_LOCK / _YAW_IN_EARTH_FRAME).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+MAX_PAN_RATE_RAD_S = math.radians(90.0)
+MAX_TILT_RATE_RAD_S = math.radians(60.0)
+TILT_MIN_RAD = math.radians(-30.0)  # up
+TILT_MAX_RAD = math.radians(90.0)  # straight down
+FLAGS_EARTH_YAW = 16 | 64  # GIMBAL_MANAGER_FLAGS_YAW_LOCK | GIMBAL_MANAGER_FLAGS_YAW_IN_EARTH_FRAME
+
+
+@dataclass(slots=True)
+class GimbalPose:
+    """Mount angles: pan right of the nose, tilt down from the airframe's x-y plane, rad; rates rad/s."""
+
+    pan: float
+    tilt: float
+    pan_rate: float = 0.0
+    tilt_rate: float = 0.0
+
+
+class Gimbal:
+    """Pan and tilt that slew to their targets at bounded rates."""
+
+    def __init__(self, pan_rad: float, tilt_rad: float) -> None:
+        self.pose = GimbalPose(pan_rad, tilt_rad)
+        self._pan_target: float | None = pan_rad
+        self._earth_yaw_target: float | None = None
+        self._tilt_target: float | None = tilt_rad
+        self._pan_rate_cmd = 0.0
+        self._tilt_rate_cmd = 0.0
+
+    def command(
+        self, pitch_rad: float, yaw_rad: float, pitch_rate: float, yaw_rate: float, flags: int
+    ) -> bool:
+        """A GIMBAL_MANAGER_SET_PITCHYAW / DO_GIMBAL_MANAGER_PITCHYAW; False if it says nothing usable."""
+        vals = (pitch_rad, yaw_rad, pitch_rate, yaw_rate)
+        if any(math.isinf(v) for v in vals) or all(math.isnan(v) for v in vals):
+            return False
+        if math.isfinite(pitch_rad):
+            self._tilt_target = min(max(-pitch_rad, TILT_MIN_RAD), TILT_MAX_RAD)
+        elif math.isfinite(pitch_rate):
+            self._tilt_target, self._tilt_rate_cmd = None, -pitch_rate
+        if math.isfinite(yaw_rad):
+            if flags & FLAGS_EARTH_YAW:
+                self._pan_target, self._earth_yaw_target = None, yaw_rad
+            else:
+                self._pan_target, self._earth_yaw_target = math.remainder(yaw_rad, 2 * math.pi), None
+        elif math.isfinite(yaw_rate):
+            self._pan_target = self._earth_yaw_target = None
+            self._pan_rate_cmd = yaw_rate
+        return True
+
+    def step(self, dt_s: float, vehicle_yaw_rad: float) -> GimbalPose:
+        p = self.pose
+        if self._earth_yaw_target is not None:
+            pan_target: float | None = math.remainder(self._earth_yaw_target - vehicle_yaw_rad, 2 * math.pi)
+        else:
+            pan_target = self._pan_target
+        if pan_target is not None:
+            want = math.remainder(pan_target - p.pan, 2 * math.pi) / dt_s
+        else:
+            want = self._pan_rate_cmd
+        p.pan_rate = min(max(want, -MAX_PAN_RATE_RAD_S), MAX_PAN_RATE_RAD_S)
+        p.pan = math.remainder(p.pan + p.pan_rate * dt_s, 2 * math.pi)
+        want = (self._tilt_target - p.tilt) / dt_s if self._tilt_target is not None else self._tilt_rate_cmd
+        p.tilt_rate = min(max(want, -MAX_TILT_RATE_RAD_S), MAX_TILT_RATE_RAD_S)
+        p.tilt = min(max(p.tilt + p.tilt_rate * dt_s, TILT_MIN_RAD), TILT_MAX_RAD)
+        return p
+
+
+def rot_z(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_y(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_x(a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def body_to_ned(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """Rotation of FRD body axes into NED (aerospace z-y-x Euler angles), rad."""
+    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
+
+
+def camera_to_body(pan: float, tilt: float) -> np.ndarray:
+    """Camera axes (x along the optical axis, y right, z down in the image) into body FRD."""
+    return rot_z(pan) @ rot_y(-tilt)
+
+
+def camera_to_ned(roll: float, pitch: float, yaw: float, pan: float, tilt: float) -> np.ndarray:
+    return body_to_ned(roll, pitch, yaw) @ camera_to_body(pan, tilt)
+
+
+def quaternion(r: np.ndarray) -> tuple[float, float, float, float]:
+    """Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method, w >= 0).
+
+    Hand-written: numpy has no rotation type and scipy is not a dependency of the plant.
+    """
+    t = float(np.trace(r))
+    if t > 0.0:
+        s = 2.0 * math.sqrt(1.0 + t)
+        q = (0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s)
+    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+        q = ((r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s)
+    elif r[1, 1] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+        q = ((r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+        q = ((r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s)
+    sign = -1.0 if q[0] < 0.0 else 1.0
+    return (sign * float(q[0]), sign * float(q[1]), sign * float(q[2]), sign * float(q[3]))

@@ -1,0 +1,894 @@
+"""The plant: vehicle, autopilot, camera, gimbal and target behind one MAVLink 2 endpoint.
+
+One asyncio task steps the physics on the plant clock (sim_bridge.clock) and sends what the
+components emit; the receive path (asyncio datagram protocol or TCP streams, no threads)
+parses whole datagrams or stream chunks with pymavlink and hands each message to the
+autopilot, gimbal or stream table. Bad bytes, CRC failures and unknown messages are counted
+in ``counters`` and dropped. Per step k (plant time t_k):
+
+1. scenario events due at t_k (link_drop, pilot_takeover, plant_freeze);
+2. output: detections due at t_k (before the state, so the client sees them first),
+   STATUSTEXTs, then the streams due (LOCAL_POSITION_NED last: it is what a client answers);
+3. wait: lockstep answer, or the wall time of the next step;
+4. physics: autopilot (modes, failsafes, airframe), gimbal, target, camera capture, truth.
+
+Scenario time starts at plant start (t = 0 at step 0): the target drives from the first step,
+whether a client is connected or not. A client that needs time to connect, take off and engage
+spends it inside the scenario, which is what settle_s is for; ``start_airborne`` saves the
+takeoff.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
+import pymap3d
+
+from sim_bridge.autopilot import FLAVOURS, Autopilot, Behaviour, SetpointIn
+from sim_bridge.autopilot.base import FORCE_DISARM_MAGIC, mavlink
+from sim_bridge.camera import CameraModel, Detection, in_view
+from sim_bridge.clock import PlantClock
+from sim_bridge.gimbal import Gimbal, body_to_ned, camera_to_ned, quaternion
+from sim_bridge.report import GroundTruth, Sample, TraceWriter, write_report
+from sim_bridge.scenario import Scenario
+
+SYSID = 1
+COMPID_AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
+COMPID_CAMERA = mavlink.MAV_COMP_ID_CAMERA  # 100
+COMPID_GIMBAL = mavlink.MAV_COMP_ID_GIMBAL  # 154
+TCP_MAX_BACKLOG_BYTES = 1 << 20  # a TCP client that stops reading loses output beyond this
+
+# Default stream intervals, s (HEARTBEAT from each component). A step is the fastest rate.
+DEFAULT_STREAMS_S: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 1.0,
+    "EXTENDED_SYS_STATE": 0.2,
+    "HOME_POSITION": 2.0,
+    "GPS_RAW_INT": 0.2,
+    "GLOBAL_POSITION_INT": 0.1,
+    "GIMBAL_DEVICE_ATTITUDE_STATUS": 0.1,
+    "ATTITUDE": 0.02,
+    "LOCAL_POSITION_NED": 0.02,
+}
+# Streams a client may switch on with SET_MESSAGE_INTERVAL but that are off by default.
+OPTIONAL_STREAMS = ("ATTITUDE_QUATERNION", "EKF_STATUS_REPORT")
+STATE_MESSAGE = "LOCAL_POSITION_NED"  # the message a lockstep client answers
+
+_SENSORS = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | mavlink.MAV_SYS_STATUS_SENSOR_GPS
+    | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+)
+_EKF_GOOD = (
+    mavlink.EKF_ATTITUDE
+    | mavlink.EKF_VELOCITY_HORIZ
+    | mavlink.EKF_VELOCITY_VERT
+    | mavlink.EKF_POS_HORIZ_REL
+    | mavlink.EKF_POS_HORIZ_ABS
+    | mavlink.EKF_POS_VERT_ABS
+    | mavlink.EKF_PRED_POS_HORIZ_REL
+    | mavlink.EKF_PRED_POS_HORIZ_ABS
+)
+_CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+)
+_SW_VERSION = {"px4": (1 << 24) | (14 << 16) | 255, "ardupilot": (4 << 24) | (5 << 16) | (7 << 8) | 255}
+
+
+@dataclass(frozen=True, slots=True)
+class PlantConfig:
+    """How to run a plant. Endpoint URLs: ``udp:HOST:PORT`` (bind; port 0 = any free port) or
+    ``tcp:HOST:PORT`` (serve); ``out`` are UDP ``HOST:PORT`` destinations that always get the
+    output (sent from the UDP listen socket, or from an extra socket when listening on TCP).
+    ``None`` takes the flavour's SITL defaults (PX4: udp:0.0.0.0:14580 -> 127.0.0.1:14540;
+    ArduPilot: tcp:0.0.0.0:5760 and UDP out to 127.0.0.1:14550).
+    """
+
+    autopilot: str = "px4"
+    listen: str | None = None
+    out: tuple[str, ...] | None = None
+    speedup: float = 1.0
+    lockstep: bool = False
+    answer_timeout_s: float = 0.05  # lockstep: wall time to wait for the client's answer
+    start_timeout_s: float = 30.0  # lockstep: wall time to wait for the first answer ever
+    start_airborne: bool = False  # at the scenario's [vehicle] alt, armed, in the hold mode
+    duration_s: float | None = None  # None: the scenario's duration_s
+    dt_s: float = 0.02  # physics step, s of plant time
+
+
+def _parse_hostport(text: str, what: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+        raise ValueError(f"{what}: {text!r} is not HOST:PORT")
+    return host, int(port)
+
+
+def parse_listen(url: str) -> tuple[str, str, int]:
+    """('udp' | 'tcp', host, port) from ``udp:HOST:PORT`` / ``udpin:...`` / ``tcp:...``."""
+    scheme, sep, rest = url.partition(":")
+    kinds = {"udp": "udp", "udpin": "udp", "tcp": "tcp", "tcpin": "tcp"}
+    if not sep or scheme not in kinds:
+        raise ValueError(f"listen: {url!r} is not udp:HOST:PORT or tcp:HOST:PORT")
+    host, port = _parse_hostport(rest, "listen")
+    return kinds[scheme], host, port
+
+
+def parse_out(text: str) -> tuple[str, int]:
+    for prefix in ("udpout:", "udp:"):
+        text = text.removeprefix(prefix)
+    return _parse_hostport(text, "out")
+
+
+def _as_int(x: float) -> int | None:
+    return int(x) if math.isfinite(x) and abs(x) < 2**31 else None
+
+
+class _UdpLink(asyncio.DatagramProtocol):
+    """One UDP socket: sends to its fixed destinations and to every peer that wrote to it."""
+
+    def __init__(self, plant: Plant, remotes: list[tuple[str, int]]) -> None:
+        self.plant = plant
+        self.remotes = list(remotes)
+        self.peers: list[tuple[str, int]] = []
+        self.transport: asyncio.DatagramTransport | None = None
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = cast(asyncio.DatagramTransport, transport)
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        if addr not in self.peers and addr not in self.remotes:
+            self.peers.append(addr)
+        self.plant._on_bytes(("udp", id(self), addr), data)
+
+    def error_received(self, exc: Exception) -> None:
+        self.plant.counters["send_errors"] += 1  # e.g. nobody listening at a destination yet
+
+    def send(self, buf: bytes) -> None:
+        if self.transport is None or self.transport.is_closing():
+            return
+        for addr in (*self.remotes, *self.peers):
+            self.transport.sendto(buf, addr)
+
+
+class Plant:
+    """A scenario flown behind MAVLink. See the module docstring for the step order."""
+
+    def __init__(self, scenario: Scenario, config: PlantConfig | None = None) -> None:
+        cfg = config or PlantConfig()
+        if cfg.autopilot not in FLAVOURS:
+            raise ValueError(f"autopilot: {cfg.autopilot!r} is not one of {', '.join(FLAVOURS)}")
+        if not cfg.speedup > 0.0 or not math.isfinite(cfg.speedup):
+            raise ValueError(f"speedup: {cfg.speedup!r} must be a positive number")
+        self.scenario = scenario
+        self.config = cfg
+        flavour = FLAVOURS[cfg.autopilot]
+        self._listen = parse_listen(cfg.listen or flavour.default_listen)
+        self._out = [parse_out(o) for o in (cfg.out if cfg.out is not None else flavour.default_out)]
+        self.duration_s = cfg.duration_s if cfg.duration_s is not None else scenario.duration_s
+        self.vehicle = scenario.make_vehicle()
+        self.vehicle.state.down = 0.0  # on the ground at home altitude until start_airborne or takeoff
+        self.autopilot: Autopilot = flavour(self.vehicle, scenario.home.alt_m)
+        if cfg.start_airborne:
+            self.autopilot.start_airborne(scenario.vehicle.alt)
+        cam = scenario.camera
+        self.gimbal = Gimbal(math.radians(cam.pan_deg), math.radians(cam.tilt_deg))
+        self.target = scenario.make_target()
+        self.rng = np.random.default_rng(scenario.seed)
+        self.camera = CameraModel(cam, self.rng)
+        self.clock = PlantClock(
+            cfg.dt_s, cfg.speedup, cfg.lockstep, cfg.answer_timeout_s, cfg.start_timeout_s
+        )
+        self.counters: Counter[str] = Counter()
+        self.refused: Counter[str] = Counter()
+        self.ground_truth = GroundTruth(scenario.name, cfg.autopilot, scenario.R, scenario.settle_s)
+        self.truth = self._sample(0.0)
+        self.ground_truth.record(self.truth)
+        self.setpoints_received = 0
+        self.detections_sent = 0
+        self.done = asyncio.Event()
+        self.bound_port: int | None = None  # the listen port actually bound
+        self.out_port: int | None = None  # TCP flavour: the port of the UDP out socket
+        self._trace: TraceWriter | None = None
+        self._mavs = {c: self._codec(c) for c in (COMPID_AUTOPILOT, COMPID_CAMERA, COMPID_GIMBAL)}
+        self._parsers: dict[object, Any] = {}
+        self._udp: list[_UdpLink] = []
+        self._tcp_server: asyncio.Server | None = None
+        self._tcp_writers: dict[int, asyncio.StreamWriter] = {}
+        self._tcp_tasks: set[asyncio.Task[None]] = set()
+        self._stream_defaults_s = {**DEFAULT_STREAMS_S, **flavour.extra_streams_s}
+        self._stream_steps = {name: 0 for name in OPTIONAL_STREAMS}
+        self._stream_steps.update({name: self._steps(s) for name, s in self._stream_defaults_s.items()})
+        self._stream_last: dict[str, int] = {}
+        self._events = list(scenario.events)
+        self._link_down_until_s = -math.inf
+        self._burst_until_s = -math.inf
+        self._frozen = False
+        self._queued: list[tuple[object, bytes]] = []
+        self._waiters: list[tuple[Callable[[Plant], bool], asyncio.Future[None]]] = []
+        self._wall_elapsed_s = 0.0
+
+    # --- public API ----------------------------------------------------------------------
+    async def start(self, trace_path: str | Path | None = None) -> None:
+        """Bind the endpoint(s). Raises OSError if a port is taken."""
+        loop = asyncio.get_running_loop()
+        kind, host, port = self._listen
+        if kind == "udp":
+            link = _UdpLink(self, self._out)
+            transport, _ = await loop.create_datagram_endpoint(lambda: link, local_addr=(host, port))
+            self._udp.append(link)
+            self.bound_port = transport.get_extra_info("sockname")[1]
+        else:
+            self._tcp_server = await asyncio.start_server(self._on_tcp_client, host, port)
+            self.bound_port = self._tcp_server.sockets[0].getsockname()[1]
+            if self._out:
+                link = _UdpLink(self, self._out)
+                transport, _ = await loop.create_datagram_endpoint(lambda: link, local_addr=("0.0.0.0", 0))
+                self._udp.append(link)
+                self.out_port = transport.get_extra_info("sockname")[1]
+        if trace_path is not None:
+            self._trace = TraceWriter(trace_path)
+            self._trace.write(self.truth)
+
+    async def run_until_done(self) -> dict[str, Any]:
+        """Fly the timeline to duration_s and return the report (sockets stay open)."""
+        clock = self.clock
+        end_k = round(self.duration_s / clock.dt_s)
+        clock.start()
+        while True:
+            t = clock.t_s
+            await self._fire_events(t)
+            sent_state = self._emit(t)
+            if clock.step_index >= end_k:
+                break
+            if self.config.lockstep and sent_state and t >= self._burst_until_s:
+                await self._await_answer()
+            elif self.config.lockstep:
+                await asyncio.sleep(0)
+            else:
+                await clock.pace()
+            self._step()
+        self._wall_elapsed_s = clock.wall_elapsed_s()
+        if self._trace is not None:
+            self._trace.close()
+            self._trace = None
+        self.done.set()
+        self._check_waiters()
+        return self.report()
+
+    async def stop(self) -> None:
+        """Close every socket."""
+        for link in self._udp:
+            if link.transport is not None:
+                link.transport.close()
+        for writer in list(self._tcp_writers.values()):
+            writer.close()
+        if self._tcp_server is not None:
+            self._tcp_server.close()
+            await self._tcp_server.wait_closed()
+        for task in list(self._tcp_tasks):
+            task.cancel()
+        if self._trace is not None:
+            self._trace.close()
+            self._trace = None
+
+    async def __aenter__(self) -> Plant:
+        await self.start()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.stop()
+
+    async def wait_until(self, predicate: Callable[[Plant], bool], timeout_s: float) -> None:
+        """Return once predicate(plant) holds (checked after every step and every input);
+        raises TimeoutError after timeout_s of wall time."""
+        if predicate(self):
+            return
+        fut: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+        entry = (predicate, fut)
+        self._waiters.append(entry)
+        try:
+            await asyncio.wait_for(fut, timeout_s)
+        finally:
+            if entry in self._waiters:
+                self._waiters.remove(entry)
+
+    def report(self) -> dict[str, Any]:
+        """The ground-truth report. Everything but ``link`` and ``wall`` is reproducible in
+        lockstep with a deterministic client."""
+        lat = sorted(self.clock.latencies_s)
+
+        def pct(p: float) -> float | None:
+            return round(1000.0 * lat[min(len(lat) - 1, int(p * len(lat)))], 3) if lat else None
+
+        sim_s = self.clock.t_s
+        wall_s = self._wall_elapsed_s or self.clock.wall_elapsed_s()
+        extra = {
+            "seed": self.scenario.seed,
+            "lockstep": self.config.lockstep,
+            "refused_setpoints": dict(sorted(self.refused.items())),
+            "detections": {
+                "captures": self.camera.captures,
+                "dropped": self.camera.dropped,
+                "false_hits": self.camera.false_hits,
+                "sent": self.detections_sent,
+            },
+            "link": dict(sorted(self.counters.items())),
+            "wall": {
+                "elapsed_s": round(wall_s, 3),
+                "speedup_achieved": round(sim_s / wall_s, 3) if wall_s > 0 else None,
+                "latency_ms": {"p50": pct(0.5), "p99": pct(0.99), "n": len(lat)},
+                "lockstep_timeouts": self.clock.timeouts,
+            },
+        }
+        return self.ground_truth.to_dict(self.setpoints_received, extra)
+
+    # --- stepping ------------------------------------------------------------------------
+    def _steps(self, interval_s: float) -> int:
+        return max(1, round(interval_s / self.config.dt_s))
+
+    def _sample(self, t_s: float) -> Sample:
+        st = self.vehicle.state
+        pose = self.gimbal.pose
+        tgt = self.target.state
+        return Sample(
+            t_s=t_s,
+            mode=self.autopilot.mode,
+            armed=self.autopilot.armed,
+            offboard=self.autopilot.in_offboard,
+            vehicle=replace(st),
+            target=tgt,
+            in_view=in_view(self.scenario.camera, st, pose, tgt, 0.0),
+            pan_rad=pose.pan,
+            tilt_rad=pose.tilt,
+        )
+
+    def _step(self) -> None:
+        clock = self.clock
+        dt = clock.dt_s
+        self.autopilot.step(clock.t_s, dt)
+        self.gimbal.step(dt, self.vehicle.state.yaw)
+        self.target.step(dt)
+        clock.advance()
+        t1 = clock.t_s
+        self.camera.capture(t1, self.vehicle.state, self.gimbal.pose, self.target.state)
+        self.truth = self._sample(t1)
+        self.ground_truth.record(self.truth)
+        if self._trace is not None:
+            self._trace.write(self.truth)
+        self._check_waiters()
+
+    async def _await_answer(self) -> None:
+        clock = self.clock
+        if await clock.wait_answer(clock.answer_timeout_s):
+            return
+        start = time.monotonic()
+        while not clock.answered_once and time.monotonic() - start < clock.start_timeout_s:
+            # No client yet: show it the same step again until it answers.
+            self._emit_streams(("HEARTBEAT", "ATTITUDE", STATE_MESSAGE))
+            if await clock.wait_answer(clock.answer_timeout_s):
+                return
+        clock.timeouts += 1
+
+    async def _fire_events(self, t_s: float) -> None:
+        while self._events and self._events[0].at_s <= t_s + 1e-9:
+            ev = self._events.pop(0)
+            self.counters[f"event_{ev.kind}"] += 1
+            if ev.kind == "link_drop":
+                self._link_down_until_s = t_s + ev.duration_s
+            elif ev.kind == "pilot_takeover":
+                self.autopilot.pilot_takeover()
+            elif ev.kind == "plant_freeze":
+                await self._freeze(t_s, ev.duration_s)
+
+    async def _freeze(self, t_s: float, duration_s: float) -> None:
+        """A stalled plant: nothing is stepped, sent or read for duration_s (wall-scaled); then
+        the missed steps run back to back and their output leaves as a burst."""
+        self._frozen = True
+        await asyncio.sleep(duration_s / self.config.speedup)
+        self._frozen = False
+        self._burst_until_s = t_s + duration_s
+        queued, self._queued = self._queued, []
+        for key, data in queued:
+            self._on_bytes(key, data)
+
+    # --- output --------------------------------------------------------------------------
+    def _codec(self, compid: int) -> Any:
+        mav = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=compid)
+        mav.robust_parsing = True
+        return mav
+
+    def _send(self, compid: int, msg: Any) -> None:
+        if self._frozen or self.clock.t_s < self._link_down_until_s:
+            return
+        buf = msg.pack(self._mavs[compid])
+        for link in self._udp:
+            link.send(buf)
+        for writer in self._tcp_writers.values():
+            if writer.transport.get_write_buffer_size() > TCP_MAX_BACKLOG_BYTES:
+                self.counters["tcp_output_dropped"] += 1
+                continue
+            writer.write(buf)
+
+    def _link_down(self) -> bool:
+        return self.clock.t_s < self._link_down_until_s
+
+    def _emit(self, t_s: float) -> bool:
+        """Send what is due at t_s; True if the state (LOCAL_POSITION_NED) went out."""
+        if self._link_down():
+            self.camera.due(t_s)  # what the link would have carried is lost, not delayed
+            return False
+        for det in self.camera.due(t_s):
+            self._send_detection(det)
+        ap = self.autopilot
+        while ap.texts:
+            severity, text = ap.texts.pop(0)
+            self._send(COMPID_AUTOPILOT, self._mav.statustext_encode(severity, text.encode()[:50]))
+        k = self.clock.step_index
+        due = [
+            name
+            for name, n in self._stream_steps.items()
+            if n > 0 and k - self._stream_last.get(name, -(10**9)) >= n
+        ]
+        # State last: a client answers it, so everything else of this step must be there first.
+        due.sort(key=lambda name: name == STATE_MESSAGE)
+        for name in due:
+            self._stream_last[name] = k
+        self._emit_streams(tuple(due))
+        return STATE_MESSAGE in due
+
+    def _emit_streams(self, names: tuple[str, ...]) -> None:
+        for name in names:
+            if name == STATE_MESSAGE and self.config.lockstep:
+                self.clock.state_sent(self.clock.time_boot_ms)
+            for compid, msg in self._build(name):
+                self._send(compid, msg)
+
+    @property
+    def _mav(self) -> Any:
+        return self._mavs[COMPID_AUTOPILOT]
+
+    def _geodetic(self, north: float, east: float, down: float) -> tuple[float, float, float]:
+        h = self.scenario.home
+        lat, lon, alt = pymap3d.ned2geodetic(north, east, down, h.lat_deg, h.lon_deg, h.alt_m)
+        return float(lat), float(lon), float(alt)
+
+    def _build(self, name: str) -> list[tuple[int, Any]]:
+        """The message(s) of one stream now, with the component that sends each."""
+        mav = self._mav
+        ap = self.autopilot
+        st = self.vehicle.state
+        ms = self.clock.time_boot_ms
+        us = ms * 1000
+        if name == "HEARTBEAT":
+            return [
+                (
+                    COMPID_AUTOPILOT,
+                    mav.heartbeat_encode(
+                        mavlink.MAV_TYPE_QUADROTOR,
+                        ap.mav_autopilot,
+                        ap.base_mode(),
+                        ap.custom_mode(),
+                        ap.system_status(),
+                    ),
+                ),
+                (
+                    COMPID_CAMERA,
+                    mav.heartbeat_encode(
+                        mavlink.MAV_TYPE_CAMERA, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+                    ),
+                ),
+                (
+                    COMPID_GIMBAL,
+                    mav.heartbeat_encode(
+                        mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+                    ),
+                ),
+            ]
+        if name == "ATTITUDE":
+            return [
+                (COMPID_AUTOPILOT, mav.attitude_encode(ms, st.roll, st.pitch, st.yaw, 0.0, 0.0, st.yaw_rate))
+            ]
+        if name == "ATTITUDE_QUATERNION":
+            q = quaternion(body_to_ned(st.roll, st.pitch, st.yaw))
+            return [(COMPID_AUTOPILOT, mav.attitude_quaternion_encode(ms, *q, 0.0, 0.0, st.yaw_rate))]
+        if name == "LOCAL_POSITION_NED":
+            return [
+                (
+                    COMPID_AUTOPILOT,
+                    mav.local_position_ned_encode(ms, st.north, st.east, st.down, st.vn, st.ve, st.vd),
+                )
+            ]
+        if name == "GLOBAL_POSITION_INT":
+            lat, lon, alt = self._geodetic(st.north, st.east, st.down)
+            hdg = round(math.degrees(st.yaw) % 360.0 * 100.0) % 36000
+            return [
+                (
+                    COMPID_AUTOPILOT,
+                    mav.global_position_int_encode(
+                        ms,
+                        round(lat * 1e7),
+                        round(lon * 1e7),
+                        round(alt * 1000.0),
+                        round(-st.down * 1000.0),
+                        round(st.vn * 100.0),
+                        round(st.ve * 100.0),
+                        round(st.vd * 100.0),
+                        hdg,
+                    ),
+                )
+            ]
+        if name == "GPS_RAW_INT":
+            lat, lon, alt = self._geodetic(st.north, st.east, st.down)
+            cog = round(math.degrees(math.atan2(st.ve, st.vn)) % 360.0 * 100.0) % 36000
+            return [
+                (
+                    COMPID_AUTOPILOT,
+                    mav.gps_raw_int_encode(
+                        us,
+                        mavlink.GPS_FIX_TYPE_3D_FIX,
+                        round(lat * 1e7),
+                        round(lon * 1e7),
+                        round(alt * 1000.0),
+                        80,
+                        120,
+                        round(math.hypot(st.vn, st.ve) * 100.0),
+                        cog,
+                        12,
+                    ),
+                )
+            ]
+        if name == "SYS_STATUS":
+            return [
+                (
+                    COMPID_AUTOPILOT,
+                    mav.sys_status_encode(_SENSORS, _SENSORS, _SENSORS, 200, 16200, -1, 90, 0, 0, 0, 0, 0, 0),
+                )
+            ]
+        if name == "EXTENDED_SYS_STATE":
+            return [
+                (
+                    COMPID_AUTOPILOT,
+                    mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, ap.landed_state()),
+                )
+            ]
+        if name == "HOME_POSITION":
+            hn, he = ap.home_ne
+            lat, lon, alt = self._geodetic(hn, he, 0.0)
+            return [
+                (
+                    COMPID_AUTOPILOT,
+                    mav.home_position_encode(
+                        round(lat * 1e7),
+                        round(lon * 1e7),
+                        round(alt * 1000.0),
+                        hn,
+                        he,
+                        0.0,
+                        (1.0, 0.0, 0.0, 0.0),
+                        0.0,
+                        0.0,
+                        0.0,
+                        us,
+                    ),
+                )
+            ]
+        if name == "EKF_STATUS_REPORT":
+            return [(COMPID_AUTOPILOT, mav.ekf_status_report_encode(_EKF_GOOD, 0.01, 0.01, 0.01, 0.01, 0.0))]
+        if name == "GIMBAL_DEVICE_ATTITUDE_STATUS":
+            p = self.gimbal.pose
+            return [
+                (
+                    COMPID_GIMBAL,
+                    self._gimbal_status(ms, st.roll, st.pitch, p.pan, p.tilt, p.pan_rate, p.tilt_rate),
+                )
+            ]
+        if name == "AUTOPILOT_VERSION":
+            return [
+                (
+                    COMPID_AUTOPILOT,
+                    mav.autopilot_version_encode(
+                        _CAPABILITIES, _SW_VERSION[ap.name], 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1
+                    ),
+                )
+            ]
+        raise KeyError(name)
+
+    def _gimbal_status(
+        self, ms: int, roll: float, pitch: float, pan: float, tilt: float, pan_rate: float, tilt_rate: float
+    ) -> Any:
+        """GIMBAL_DEVICE_ATTITUDE_STATUS: the camera's attitude in MAVLink's vehicle frame (earth
+        frame turned by the heading), so it includes the airframe's roll and pitch."""
+        r = camera_to_ned(roll, pitch, 0.0, pan, tilt)
+        return self._mav.gimbal_device_attitude_status_encode(
+            0,
+            0,
+            ms,
+            mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME,
+            quaternion(r),
+            0.0,
+            -tilt_rate,
+            pan_rate,
+            0,
+            pan,
+            pan_rate,
+        )
+
+    def _send_detection(self, det: Detection) -> None:
+        mav = self._mav
+        ms = round(det.capture_t_s * 1000.0)
+        self.detections_sent += 1
+        if det.source == "follow_target":
+            lat, lon, alt = self._geodetic(det.north, det.east, det.down)
+            var = det.sigma**2
+            msg = mav.follow_target_encode(
+                ms,
+                0b11,  # est_capabilities: POS | VEL
+                round(lat * 1e7),
+                round(lon * 1e7),
+                alt,
+                (det.vn, det.ve, det.vd),
+                (0.0, 0.0, 0.0),
+                (1.0, 0.0, 0.0, 0.0),
+                (0.0, 0.0, 0.0),
+                (var, var, var),
+                0,
+            )
+            self._send(COMPID_CAMERA, msg)
+            return
+        # The capture's stamp and pose: the gimbal status just before the detection.
+        self._send(COMPID_GIMBAL, self._gimbal_status(ms, det.roll, det.pitch, det.pan, det.tilt, 0.0, 0.0))
+        if det.source == "image":
+            msg = mav.camera_tracking_image_status_encode(
+                mavlink.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE,
+                mavlink.CAMERA_TRACKING_MODE_POINT,
+                mavlink.CAMERA_TRACKING_TARGET_DATA_IN_STATUS,
+                det.point_x,
+                det.point_y,
+                math.nan,
+                math.nan,
+                math.nan,
+                math.nan,
+                math.nan,
+            )
+        else:
+            lat, lon, alt = self._geodetic(det.north, det.east, det.down)
+            st = self.vehicle.state
+            dist = math.dist((det.north, det.east, det.down), (st.north, st.east, st.down))
+            msg = mav.camera_tracking_geo_status_encode(
+                mavlink.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE,
+                round(lat * 1e7),
+                round(lon * 1e7),
+                alt,
+                det.sigma,
+                det.sigma,
+                det.vn,
+                det.ve,
+                det.vd,
+                0.5 * det.sigma,
+                dist,
+                math.atan2(det.ve, det.vn),
+                math.nan,
+            )
+        self._send(COMPID_CAMERA, msg)
+
+    # --- input ---------------------------------------------------------------------------
+    async def _on_tcp_client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        key = id(writer)
+        self._tcp_writers[key] = writer
+        task = asyncio.current_task()
+        if task is not None:
+            self._tcp_tasks.add(task)
+        try:
+            while data := await reader.read(65536):
+                self._on_bytes(("tcp", key), data)
+        except ConnectionError:
+            self.counters["tcp_resets"] += 1
+        finally:
+            self._tcp_writers.pop(key, None)
+            self._parsers.pop(("tcp", key), None)
+            writer.close()
+            if task is not None:
+                self._tcp_tasks.discard(task)
+
+    def _on_bytes(self, key: object, data: bytes) -> None:
+        if self._frozen:
+            self._queued.append((key, data))
+            return
+        self.counters["bytes_in"] += len(data)
+        if self._link_down():
+            self.counters["dropped_link_down"] += 1
+            return
+        parser = self._parsers.get(key)
+        if parser is None:
+            parser = self._parsers[key] = self._codec(COMPID_AUTOPILOT)
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception:
+            # pymavlink's parser can raise on some malformed input even when robust; the
+            # plant must not die of it: count, drop and start a fresh parser for the peer.
+            self.counters["parse_exceptions"] += 1
+            self._parsers.pop(key, None)
+            return
+        for msg in msgs:
+            mtype = msg.get_type()
+            if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN_"):
+                self.counters["bad_packets"] += 1
+                self.counters["bad_bytes"] += len(getattr(msg, "data", b""))
+                continue
+            self.counters[f"in_{mtype}"] += 1
+            try:
+                self._handle(msg)
+            except Exception:
+                # A CRC-valid message with values no handler expected: same rule as bad bytes.
+                self.counters["handler_errors"] += 1
+        self._check_waiters()
+
+    def _check_waiters(self) -> None:
+        for predicate, fut in list(self._waiters):
+            if not fut.done() and predicate(self):
+                fut.set_result(None)
+
+    def _handle(self, msg: Any) -> None:
+        mtype = msg.get_type()
+        target_sys = getattr(msg, "target_system", 0)
+        if target_sys not in (0, SYSID):
+            return
+        t = self.clock.t_s
+        if mtype == "SET_POSITION_TARGET_LOCAL_NED":
+            self.setpoints_received += 1
+            sp = SetpointIn(
+                msg.coordinate_frame,
+                msg.type_mask,
+                msg.x,
+                msg.y,
+                msg.z,
+                msg.vx,
+                msg.vy,
+                msg.vz,
+                msg.yaw,
+                msg.yaw_rate,
+            )
+            refused = self.autopilot.offer_setpoint(sp, t)
+            if refused is not None:
+                self.refused[refused] += 1
+            if self.config.lockstep:
+                self.clock.setpoint_stamp(msg.time_boot_ms)
+        elif mtype in ("COMMAND_LONG", "COMMAND_INT"):
+            self._command(msg)
+        elif mtype == "SET_MODE":
+            mode = self.autopilot.mode_from_custom(msg.base_mode, msg.custom_mode, 0)
+            result = self.autopilot.request_mode(mode, t)
+            if self.autopilot.name == "ardupilot":
+                self._ack(11, result, msg, COMPID_AUTOPILOT)  # ArduPilot acks SET_MODE by its msg id
+        elif mtype == "GIMBAL_MANAGER_SET_PITCHYAW":
+            if msg.target_component in (0, COMPID_AUTOPILOT, COMPID_GIMBAL):
+                self.gimbal.command(msg.pitch, msg.yaw, msg.pitch_rate, msg.yaw_rate, msg.flags)
+        elif mtype == "TIMESYNC":
+            if msg.tc1 == 0:
+                self._send(
+                    COMPID_AUTOPILOT, self._mav.timesync_encode(self.clock.time_boot_ms * 1_000_000, msg.ts1)
+                )
+        else:
+            self.counters["ignored"] += 1
+
+    def _ack(self, command: int, result: int, msg: Any, compid: int) -> None:
+        ack = self._mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        self._send(compid, ack)
+
+    def _command(self, msg: Any) -> None:
+        """COMMAND_LONG / COMMAND_INT, acknowledged by the component they address."""
+        comp = msg.target_component
+        if comp not in (0, COMPID_AUTOPILOT, COMPID_CAMERA, COMPID_GIMBAL):
+            return
+        cmd = msg.command
+        p = [msg.param1, msg.param2, msg.param3, msg.param4]
+        if msg.get_type() == "COMMAND_INT":
+            p += [float(msg.x), float(msg.y), msg.z]
+        else:
+            p += [msg.param5, msg.param6, msg.param7]
+        ap = self.autopilot
+        t = self.clock.t_s
+        follow_up: list[str] = []
+        responder = COMPID_AUTOPILOT if comp == 0 else comp
+        result = mavlink.MAV_RESULT_UNSUPPORTED
+        if cmd in (mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE):
+            if comp in (0, COMPID_AUTOPILOT, COMPID_GIMBAL):
+                ok = cmd == mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE or self.gimbal.command(
+                    math.radians(p[0]),
+                    math.radians(p[1]),
+                    math.radians(p[2]),
+                    math.radians(p[3]),
+                    _as_int(p[4]) or 0,
+                )
+                result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
+        elif comp in (COMPID_CAMERA, COMPID_GIMBAL):
+            result = mavlink.MAV_RESULT_UNSUPPORTED
+        elif cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            result = ap.arm_disarm(p[0] > 0.5, p[1] == FORCE_DISARM_MAGIC)
+        elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
+            result = ap.takeoff(p[6], t)
+        elif cmd == mavlink.MAV_CMD_NAV_LAND:
+            result = ap.request_mode(ap.land_mode, t) if ap.armed else mavlink.MAV_RESULT_DENIED
+        elif cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            rtl = next(m for m, b in ap.behaviours.items() if b is Behaviour.RTL)
+            result = ap.request_mode(rtl, t) if ap.armed else mavlink.MAV_RESULT_DENIED
+        elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            base, main, sub = _as_int(p[0]), _as_int(p[1]), _as_int(p[2])
+            mode = (
+                ap.mode_from_custom(base, main, sub or 0) if base is not None and main is not None else None
+            )
+            result = ap.request_mode(mode, t)
+        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self._set_interval(_as_int(p[0]), p[1])
+        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            name = self._stream_name(_as_int(p[0]))
+            if name is not None:
+                result, follow_up = mavlink.MAV_RESULT_ACCEPTED, [name]
+        elif cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            result, follow_up = mavlink.MAV_RESULT_ACCEPTED, ["AUTOPILOT_VERSION"]
+        self._ack(cmd, result, msg, responder)
+        for name in follow_up:
+            for compid, out in self._build(name):
+                self._send(compid, out)
+
+    def _stream_name(self, msg_id: int | None) -> str | None:
+        """The name of a message the plant can produce, by id."""
+        cls = mavlink.mavlink_map.get(msg_id) if msg_id is not None else None
+        if cls is None:
+            return None
+        name = cls.msgname
+        return name if name in self._stream_steps or name == "AUTOPILOT_VERSION" else None
+
+    def _set_interval(self, msg_id: int | None, interval_us: float) -> int:
+        name = self._stream_name(msg_id)
+        if name is None or name == "AUTOPILOT_VERSION" or not math.isfinite(interval_us):
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        if interval_us < 0:
+            self._stream_steps[name] = 0
+        elif interval_us == 0:
+            default_s = self._stream_defaults_s.get(name)
+            self._stream_steps[name] = self._steps(default_s) if default_s is not None else 0
+        else:
+            self._stream_steps[name] = self._steps(interval_us * 1e-6)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+
+async def run_plant(
+    scenario: Scenario,
+    config: PlantConfig | None = None,
+    report_path: str | Path | None = None,
+    trace_path: str | Path | None = None,
+    on_started: Callable[[Plant], None] | None = None,
+) -> dict[str, Any]:
+    """Start a plant, fly the scenario to its end, write the report/trace, close, return the report.
+
+    ``on_started`` is called once the sockets are bound (e.g. to read plant.bound_port).
+    """
+    plant = Plant(scenario, config)
+    await plant.start(trace_path)
+    try:
+        if on_started is not None:
+            on_started(plant)
+        report = await plant.run_until_done()
+    finally:
+        await plant.stop()
+    if report_path is not None:
+        write_report(report, report_path)
+    return report
