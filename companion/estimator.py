@@ -46,15 +46,16 @@ class EstimatorParams:
     reinit_distance_m: float = 10.0  # a lost track restarts if a detection is this far off, m
     reinit_after_outliers: int = 5  # consecutive rejections that restart the track (it jumped)
     min_speed_m_s: float = 0.5  # below this, course and turn rate are not observable, m/s
-    heading_valid_sigma_rad: float = 0.35  # heading_valid needs its 1-sigma below this, rad
+    heading_valid_sigma_rad: float = 0.15  # heading_valid needs its 1-sigma below this, rad
     init_speed_sigma_m_s: float = 8.0  # velocity prior of a new track, per axis, m/s
     max_yaw_rate_rad_s: float = 1.5  # turn-rate bound of the ground target, rad/s
-    cv_accel_psd_m2_s3: float = 0.05  # CV mode / CTRV along-track white acceleration, m^2/s^3
-    ct_accel_psd_m2_s3: float = 0.3  # CT modes' white acceleration, m^2/s^3
-    ct_yaw_accel_psd_rad2_s3: tuple[float, ...] = (0.5,)  # one CT mode each, rad^2/s^3
-    ctrv_yaw_accel_psd_rad2_s3: float = 0.5  # CTRV white yaw acceleration, rad^2/s^3
+    cv_accel_psd_m2_s3: float = 0.01  # CV mode / CTRV along-track white acceleration, m^2/s^3
+    ct_accel_psd_m2_s3: float = 0.1  # CT modes' white acceleration, m^2/s^3
+    # one CT mode per value: a steady turn and a turn onset, rad^2/s^3
+    ct_yaw_accel_psd_rad2_s3: tuple[float, ...] = (0.003, 0.1)
+    ctrv_yaw_accel_psd_rad2_s3: float = 0.05  # CTRV white yaw acceleration, rad^2/s^3
     cv_omega_sigma_rad_s: float = 0.01  # CV mode's omega spread (keeps P > 0), rad/s
-    mode_stay_probability: float = 0.95  # IMM: probability a mode persists over one update
+    mode_stay_probability: float = 0.995  # IMM: probability a mode persists over one update
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:

@@ -234,3 +234,82 @@ def mean_accuracy(
                      "yaw_rate_est_rad_s", "yaw_rate_true_rad_s"):
             getattr(pooled, name).extend(getattr(r, name))
     return accuracy(pooled)
+
+
+@dataclass(frozen=True, slots=True)
+class TurnResponse:
+    """The sudden turn's turn-rate response, from the turn's start.
+
+    The step response is that of the ensemble mean over the seeded runs (it separates the
+    filter's lag and overshoot from its noise); the noise is the per-run RMS error once settled.
+    """
+
+    settle_s: float  # after this, the mean estimate stays within 20 % of the truth
+    peak_ratio: float  # max of the mean estimate over the truth (1.5 = 50 % overshoot)
+    first_within_s: float  # worst run: first time its own estimate is within 20 %
+    settled_rms_deg_s: float  # per-run RMS error from settle_band_after_s on
+    settle_band_after_s: float = 1.5
+
+
+def turn_response(params: EstimatorParams, seeds: range, deg: Degradation = Degradation()) -> TurnResponse:
+    truth = truth_of("sudden_turn")
+    runs = [run(params, truth, detections(truth, s, deg)) for s in seeds]
+    n = min(len(r.t_s) for r in runs)
+    t = np.asarray(runs[0].t_s[-n:])
+    W = np.array([r.yaw_rate_est_rad_s[-n:] for r in runs])
+    w = float(runs[0].yaw_rate_true_rad_s[-1])
+    mean = W.mean(axis=0)
+    turning = t >= TURN_START_S
+    outside = turning & (np.abs(mean - w) > 0.2 * w)
+    settle = float(t[outside].max() - TURN_START_S + DT_S) if outside.any() else 0.0
+    firsts = []
+    for row in W:
+        inside = turning & (np.abs(row - w) <= 0.2 * w)
+        firsts.append(float(t[inside].min() - TURN_START_S) if inside.any() else math.inf)
+    late = t >= TURN_START_S + 1.5
+    return TurnResponse(
+        settle_s=settle,
+        peak_ratio=float(mean[turning].max() / w),
+        first_within_s=max(firsts),
+        settled_rms_deg_s=math.degrees(float(np.sqrt(np.mean((W[:, late] - w) ** 2)))),
+    )
+
+
+def mean_nees(params: EstimatorParams, track: str, seeds: range, from_s: float = 1.0) -> np.ndarray:
+    """Position NEES averaged over the seeded runs, one value per tick from from_s on."""
+    truth = truth_of(track)
+    runs = [run(params, truth, detections(truth, s)) for s in seeds]
+    n = min(len(r.t_s) for r in runs)
+    t = np.asarray(runs[0].t_s[-n:])
+    return np.array([r.nees_pos[-n:] for r in runs]).mean(axis=0)[t >= from_s]
+
+
+@dataclass(frozen=True, slots=True)
+class OcclusionResponse:
+    lost_after_s: float  # from the last detection before the occlusion to is_lost
+    recovered_after_s: float  # from the first detection after it to a good track for good
+
+
+def occlusion_response(params: EstimatorParams, seed: int) -> OcclusionResponse:
+    """Good track: not lost, position within 1.5 m, speed within 1 m/s, course within 15 deg."""
+    truth = truth_of("occlusion")
+    dets = detections(truth, seed)
+    res = run(params, truth, dets)
+    a = res.arrays()
+    start, end = OCCLUSION_S
+    last_before = max(d.measurement.t_s for d in dets if d.measurement.t_s < start)
+    first_after = min(d.measurement.t_s for d in dets if d.measurement.t_s >= end)
+    lost_t = a["t_s"][(a["t_s"] > last_before) & a["is_lost"]]
+    good = (
+        ~a["is_lost"]
+        & (a["pos_err_m"] < 1.5)
+        & (np.abs(a["speed_err_m_s"]) < 1.0)
+        & (np.abs(np.nan_to_num(a["course_err_rad"])) < math.radians(15.0))
+    )
+    after = a["t_s"] >= first_after
+    bad_after = a["t_s"][after & ~good]
+    recovered = float(bad_after.max() + DT_S - first_after) if bad_after.size else 0.0
+    return OcclusionResponse(
+        lost_after_s=float(lost_t.min() - last_before) if lost_t.size else math.inf,
+        recovered_after_s=recovered,
+    )

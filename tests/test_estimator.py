@@ -1,0 +1,259 @@
+"""The estimator's contract: input checks, gating, loss, re-initialisation, look-ahead, numerics."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from estimator_tracks import DT_S, POS_SIGMA_M, detections, truth_of
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from companion.estimator import (
+    MODELS,
+    RESULTS,
+    EstimatorParams,
+    Measurement,
+    TargetEstimator,
+)
+from sim_bridge.target import Segment, TargetModel, sample_track
+
+COV = np.eye(2) * POS_SIGMA_M**2
+
+
+def _fed(model: str, track: str = "straight", until_s: float = 5.0) -> TargetEstimator:
+    est = TargetEstimator(EstimatorParams(model=model))
+    truth = truth_of(track)
+    for d in detections(truth, seed=3):
+        if d.measurement.t_s > until_s:
+            break
+        est.update(d.measurement)
+    return est
+
+
+def _same(a: object, b: object) -> bool:
+    return repr(a) == repr(b)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("model", "kalman"),
+        ("gate_probability", 1.0),
+        ("lost_after_s", 0.0),
+        ("lost_pos_sigma_m", math.nan),
+        ("reinit_after_outliers", 0),
+        ("min_speed_m_s", -1.0),
+        ("ct_yaw_accel_psd_rad2_s3", ()),
+        ("mode_stay_probability", 1.5),
+    ],
+)
+def test_params_reject_bad_values_naming_the_field(field: str, value: object) -> None:
+    with pytest.raises(ValueError, match=field):
+        EstimatorParams(**{field: value})  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_no_estimate_before_the_first_detection_then_initialised(model: str) -> None:
+    est = TargetEstimator(EstimatorParams(model=model))
+    assert est.estimate(0.0) is None
+    assert est.update(Measurement(0.0, 3.0, 4.0, COV)) == "initialised"
+    e = est.estimate(0.0)
+    assert e is not None
+    assert (e.target.north, e.target.east) == (3.0, 4.0)
+    assert not e.heading_valid
+
+
+@pytest.mark.parametrize(
+    "m",
+    [
+        Measurement(1.0, math.nan, 0.0, COV),
+        Measurement(math.inf, 0.0, 0.0, COV),
+        Measurement(1.0, 0.0, 0.0, np.array([[1.0, 2.0], [2.0, 1.0]])),  # not positive definite
+        Measurement(1.0, 0.0, 0.0, np.array([[1.0, 0.5], [0.0, 1.0]])),  # not symmetric
+        Measurement(1.0, 0.0, 0.0, np.eye(3)),
+        Measurement(1.0, 0.0, 0.0, COV, vel=(1.0, 2.0), cov_vel=None),
+        Measurement(1.0, 0.0, 0.0, COV, vel=(math.nan, 2.0), cov_vel=COV),
+    ],
+)
+def test_invalid_input_is_counted_and_dropped(m: Measurement) -> None:
+    est = _fed("imm", until_s=0.9)
+    before = est.estimate(1.0)
+    assert est.update(m) == "invalid"
+    assert est.counters["invalid"] == 1
+    assert _same(est.estimate(1.0), before)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_a_detection_not_newer_than_the_last_fused_one_is_dropped(model: str) -> None:
+    est = _fed(model, until_s=2.0)
+    e = est.estimate(2.0)
+    assert e is not None
+    last = e.last_update_s
+    for t in (last, last - 0.5):
+        assert est.update(Measurement(t, e.target.north + 0.3, e.target.east, COV)) == "out_of_order"
+    assert est.counters["out_of_order"] == 2
+    assert _same(est.estimate(2.0), e)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_estimate_predicts_without_changing_the_filter(model: str) -> None:
+    truth = truth_of("sudden_turn")
+    dets = detections(truth, seed=5)
+    asked, quiet = TargetEstimator(EstimatorParams(model=model)), TargetEstimator(
+        EstimatorParams(model=model)
+    )
+    for d in dets:
+        asked.update(d.measurement)
+        quiet.update(d.measurement)
+        for ahead_s in (0.0, 0.05, 0.3, 2.0):
+            asked.estimate(d.measurement.t_s + ahead_s)
+    t_end = dets[-1].measurement.t_s
+    assert _same(asked.estimate(t_end + 0.1), quiet.estimate(t_end + 0.1))
+    e0, e1 = quiet.estimate(t_end), quiet.estimate(t_end + 1.0)
+    assert e0 is not None and e1 is not None
+    moved = math.hypot(e1.target.north - e0.target.north, e1.target.east - e0.target.east)
+    assert moved == pytest.approx(5.0, abs=0.5)  # it predicts: 1 s at 5 m/s
+    assert e1.cov[0, 0] > e0.cov[0, 0]  # and the uncertainty grows
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_an_outlier_is_rejected_and_leaves_the_track_untouched(model: str) -> None:
+    est = _fed(model, until_s=5.0)
+    e = est.estimate(5.0)
+    assert e is not None
+    t = e.last_update_s + DT_S
+    assert est.update(Measurement(t, e.target.north + 30.0, e.target.east, COV)) == "outlier"
+    assert est.counters["outlier"] == 1
+    assert _same(est.estimate(5.5), _fed(model, until_s=5.0).estimate(5.5))
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_a_run_of_rejections_reinitialises_on_the_new_position(model: str) -> None:
+    p = EstimatorParams(model=model)
+    est = _fed(model, until_s=5.0)
+    e = est.estimate(5.0)
+    assert e is not None
+    jumped = (e.target.north + 40.0, e.target.east - 20.0)
+    results = [
+        est.update(Measurement(e.last_update_s + (k + 1) * DT_S, *jumped, COV))
+        for k in range(p.reinit_after_outliers)
+    ]
+    assert results == ["outlier"] * (p.reinit_after_outliers - 1) + ["reinitialised"]
+    e2 = est.estimate(results and e.last_update_s + p.reinit_after_outliers * DT_S)
+    assert e2 is not None
+    assert (e2.target.north, e2.target.east) == pytest.approx(jumped)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_track_is_lost_after_the_configured_time_and_reacquired_far_away_restarts(
+    model: str,
+) -> None:
+    p = EstimatorParams(model=model)
+    est = _fed(model, until_s=5.0)
+    e = est.estimate(5.0)
+    assert e is not None
+    last = e.last_update_s
+    fresh = est.estimate(last + 0.5 * p.lost_after_s)
+    lost = est.estimate(last + p.lost_after_s + 0.01)
+    assert fresh is not None and not fresh.is_lost and fresh.quality > 0.0
+    assert lost is not None and lost.is_lost and lost.quality == 0.0
+    far = (lost.target.north + p.reinit_distance_m + 2.0, lost.target.east)
+    assert est.update(Measurement(last + p.lost_after_s + 0.05, *far, COV)) == "reinitialised"
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_a_non_finite_prediction_resets_the_track_instead_of_returning_nan(model: str) -> None:
+    est = _fed(model, until_s=3.0)
+    assert est.estimate(1e120) is None  # Q ~ dt^3 overflows
+    assert est.counters["resets"] == 1
+    assert est.estimate(3.0) is None
+    assert est.update(Measurement(3.5, 0.0, 0.0, COV)) == "initialised"
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_a_velocity_measurement_is_fused(model: str) -> None:
+    est = TargetEstimator(EstimatorParams(model=model))
+    cov_v = np.eye(2) * 0.1**2
+    for k in range(10):
+        t = k * DT_S
+        m = Measurement(t, 3.0 * t, 4.0 * t, COV, vel=(3.0, 4.0), cov_vel=cov_v)
+        assert est.update(m) in ("initialised", "accepted")
+    e = est.estimate(9 * DT_S)
+    assert e is not None
+    assert e.target.speed == pytest.approx(5.0, abs=0.2)
+    assert e.target.heading == pytest.approx(math.atan2(4.0, 3.0), abs=0.05)
+    assert e.heading_valid
+
+
+# The default model only: the CTRV's polar covariance stays confident in a heading that
+# wanders while the target brakes (docs/estimator.md, stop-and-go row).
+@pytest.mark.parametrize("model", ["imm"])
+def test_a_stopped_target_holds_its_heading_flagged_invalid_with_no_turn_rate(model: str) -> None:
+    truth = truth_of("stop_and_go")  # course 60 deg, stopped from 8.5 s to 12.5 s
+    est = TargetEstimator(EstimatorParams(model=model))
+    stopped = []
+    for d, s in zip(detections(truth, seed=2), truth, strict=True):
+        est.update(d.measurement)
+        e = est.estimate(s.t_s)
+        if 9.5 <= s.t_s <= 12.5:
+            assert e is not None
+            stopped.append(e)
+    assert stopped
+    assert all(e.target.yaw_rate == 0.0 for e in stopped if e.target.speed < 0.5)
+    invalid = [e for e in stopped if not e.heading_valid]
+    assert len(invalid) > 0.8 * len(stopped)
+    assert all(abs(math.remainder(e.target.heading - math.radians(60.0), math.tau)) < 0.35
+               for e in invalid)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_course_through_the_wrap_at_pi_has_no_2pi_jump(model: str) -> None:
+    # southbound (course pi) and turning across +-pi both ways
+    legs = [Segment(4.0, 5.0), Segment(2.0, 5.0, 0.3), Segment(4.0, 5.0, -0.3), Segment(4.0, 5.0)]
+    truth = sample_track(TargetModel(0.0, 0.0, math.pi - 0.2, legs), 14.0, DT_S)
+    est = TargetEstimator(EstimatorParams(model=model))
+    worst = 0.0
+    for d, s in zip(detections(truth, seed=4), truth, strict=True):
+        est.update(d.measurement)
+        e = est.estimate(s.t_s)
+        assert e is not None
+        if s.t_s > 3.0:
+            worst = max(worst, abs(math.remainder(e.target.heading - s.heading, math.tau)))
+            assert -math.pi <= e.target.heading <= math.pi
+    assert worst < math.radians(30.0)
+
+
+_finite = st.floats(-1e3, 1e3)
+_any = st.one_of(_finite, st.just(math.nan), st.just(math.inf), st.floats(-1e9, 1e9))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    model=st.sampled_from(MODELS),
+    steps=st.lists(
+        st.tuples(st.floats(-0.2, 1.0), _any, _any, st.floats(-1.0, 100.0), st.booleans()),
+        min_size=1,
+        max_size=40,
+    ),
+)
+def test_any_input_sequence_gives_known_results_and_finite_estimates(
+    model: str, steps: list[tuple[float, float, float, float, bool]]
+) -> None:
+    est = TargetEstimator(EstimatorParams(model=model))
+    t = 0.0
+    for dt, n, e, var, with_vel in steps:
+        t += dt
+        cov = np.eye(2) * var
+        m = Measurement(t, n, e, cov, vel=(n, e) if with_vel else None, cov_vel=cov if with_vel else None)
+        assert est.update(m) in RESULTS
+        out = est.estimate(t + 0.1)
+        if out is not None:
+            vals = [out.target.north, out.target.east, out.target.heading, out.target.speed,
+                    out.target.yaw_rate, out.quality]
+            assert all(math.isfinite(v) for v in vals)
+            assert np.all(np.isfinite(out.cov))
+            assert out.target.speed >= 0.0 and 0.0 <= out.quality <= 1.0
+            assert np.allclose(out.cov, out.cov.T)
+    assert sum(est.counters[r] for r in RESULTS) == len(steps)
