@@ -278,12 +278,12 @@ class Plant:
             if link.transport is not None:
                 link.transport.close()
         for writer in list(self._tcp_writers.values()):
-            writer.close()
+            writer.close()  # each client's reader then sees EOF and its task ends by itself
+        if self._tcp_tasks:
+            await asyncio.wait(list(self._tcp_tasks), timeout=1.0)
         if self._tcp_server is not None:
             self._tcp_server.close()
             await self._tcp_server.wait_closed()
-        for task in list(self._tcp_tasks):
-            task.cancel()
         if self._trace is not None:
             self._trace.close()
             self._trace = None
