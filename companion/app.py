@@ -52,6 +52,7 @@ class App:
         self.telemetry = telemetry
         self.bringup = bringup
         self.stop = asyncio.Event()
+        self.started = asyncio.Event()  # the links are open (a test or demo may start its plant)
         self.readiness = ev.ArmReadiness()
         self.heartbeat_seen = asyncio.Event()
         self.mode_changed = asyncio.Event()
@@ -220,6 +221,7 @@ class App:
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, self.stop.set)
         await self.backend.start(self.on_event)
+        self.started.set()
         timer = self._spawn(self._timer())
         rc = 0
         try:

@@ -32,6 +32,8 @@ from companion.controller import ControlOutput, OwnMotion, line_of_sight
 from companion.estimator import Estimate, Measurement, TargetEstimator
 
 POSE_HISTORY_S = 2.0  # vehicle poses kept to look up the pose at a detection's capture time
+GIMBAL_TIME_MAX_AGE_S = 0.5  # a gimbal attitude older than this does not date a detection
+GIMBAL_TIME_AHEAD_S = 0.1  # a frame may be stamped a step before the state that follows it
 
 
 class Mode(StrEnum):
@@ -279,6 +281,16 @@ class Tracker:
             return None
         return min(self.poses, key=lambda p: abs(p.t_s - t_s)).pose
 
+    def _capture_time(self) -> float:
+        """CAMERA_TRACKING_* have no time field: the gimbal attitude sent with the frame has
+        (GIMBAL_DEVICE_ATTITUDE_STATUS.time_boot_ms); without a recent one, vehicle time
+        minus the configured latency."""
+        assert self.vehicle_t_s is not None
+        g = self.gimbal
+        if g is not None and -GIMBAL_TIME_AHEAD_S <= self.vehicle_t_s - g.t_s <= GIMBAL_TIME_MAX_AGE_S:
+            return g.t_s
+        return self.vehicle_t_s - self.cfg.camera.latency_s
+
     def on_detection(self, det: ev.ImageDetection | ev.GeoDetection | ev.FollowTarget) -> list[Action]:
         """A detection from an allowed camera/vision component: to a measurement, to the filter."""
         if self.vehicle_t_s is None:
@@ -287,7 +299,7 @@ class Tracker:
         cam = self.cfg.camera
         m: Measurement | None = None
         if isinstance(det, ev.ImageDetection):
-            t_s = self.vehicle_t_s - cam.latency_s
+            t_s = self._capture_time()
             pose = self._pose_at(t_s)
             if pose is not None:
                 if self.gimbal is not None:
@@ -308,7 +320,7 @@ class Tracker:
             )
             if isinstance(det, ev.GeoDetection):
                 m = detections.geo_to_measurement(
-                    self.vehicle_t_s - cam.latency_s,
+                    self._capture_time(),
                     det.lat_e7,
                     det.lon_e7,
                     det.alt_m,
@@ -407,7 +419,15 @@ class Tracker:
         if mode == Mode.TRACK and self.mode_before_step != Mode.TRACK:
             self.controller.reset()  # (re)acquired: no shaping state from before the gap
         self.mode_before_step = mode
-        own = OwnMotion(pose.north_m, pose.east_m, pose.yaw_rad, lp.vn_m_s, lp.ve_m_s)
+        # Both sides at the time the setpoint acts: the target is predicted there, so the vehicle too.
+        lead = self.cfg.tracker.prediction_lead_s
+        own = OwnMotion(
+            pose.north_m + lp.vn_m_s * lead,
+            pose.east_m + lp.ve_m_s * lead,
+            pose.yaw_rad,
+            lp.vn_m_s,
+            lp.ve_m_s,
+        )
         target = est.target if est is not None else None
         if target is not None and est is not None and not est.heading_valid:
             target = replace(target, speed=0.0, yaw_rate=0.0)  # no course to follow yet

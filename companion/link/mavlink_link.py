@@ -15,7 +15,7 @@ os.environ["MAVLINK20"] = "1"  # before pymavlink is imported anywhere
 from collections.abc import Callable
 from typing import Any
 
-from pymavlink.dialects.v20 import common as mavlink2
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # common + EKF_STATUS_REPORT
 
 from companion.link.tlog import TlogWriter
 from companion.link.transport import Address, Transport, open_transport
@@ -112,6 +112,7 @@ class MavlinkLink:
             msgs = parser.parse_buffer(data) or []
         except Exception:  # pymavlink raises bare MAVError/struct.error on junk
             self.counters["rx_bad_data"] += 1
+            del self._parsers[addr]  # its buffer may hold the junk: start clean
             return
         for msg in msgs:
             if isinstance(msg, mavlink2.MAVLink_bad_data) or msg.get_type() == "BAD_DATA":

@@ -40,9 +40,9 @@ class Endpoint:
         return f"{self.kind}://{self.host}:{self.port}"
 
 
-def _port(text: str, url: str) -> int:
-    if not text.isdigit() or not 0 < int(text) < 65536:
-        raise UsageError(f"connection URL {url!r}: port {text!r} is not in 1..65535")
+def _port(text: str, url: str, lowest: int) -> int:
+    if not text.isdigit() or not lowest <= int(text) < 65536:
+        raise UsageError(f"connection URL {url!r}: port {text!r} is not in {lowest}..65535")
     return int(text)
 
 
@@ -69,4 +69,5 @@ def parse_url(url: str) -> Endpoint:
         raise UsageError(f"connection URL {url!r}: missing :PORT, expected {ALLOWED}")
     if not host:
         host = "0.0.0.0" if kind == "udpin" else "127.0.0.1"
-    return Endpoint(kind, host=host, port=_port(port, url))
+    # udpin may bind port 0 (the system picks a free one); a destination needs a real port.
+    return Endpoint(kind, host=host, port=_port(port, url, 0 if kind == "udpin" else 1))

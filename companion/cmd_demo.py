@@ -1,0 +1,256 @@
+"""`companion demo`: the plant (sim_bridge) and the tracker in one process, MAVLink over UDP.
+
+What `make demo` runs. The plant starts airborne in its hold mode, the tracker streams,
+engages (OFFBOARD / GUIDED) and tracks; at the scenario's end the plant's ground-truth report
+is printed and checked against the paper's bounds (LAW.md: d in [R, R + R_max] and
+|e2| <= theta_max after settle_s, the target in view), figures go to --out, and the exit code
+is 1 if a bound was violated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import math
+import os
+import socket
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from companion import cmd_plot
+from companion.app import App
+from companion.cmd_run import add_common, make_app, setup_logging
+from companion.config import CameraConfig, Config, load_config
+from companion.errors import UsageError
+from sim_bridge import Plant, PlantConfig
+from sim_bridge.scenario import Scenario, load_scenario
+
+log = logging.getLogger("companion")
+
+DEFAULT_SCENARIO = "sudden-turn"
+PX4_PORTS = (14540, 14580)  # the app's udpin port, the plant's (PX4 SITL's offboard link)
+ARDUPILOT_PORTS = (14550, 5760)  # ArduPilot's UDP out, its TCP SERIAL0 (the app uses UDP)
+# In-view slack: the plant samples every 20 ms; one sample out of view at a frame edge is not a loss.
+MIN_IN_VIEW_FRACTION = 0.99
+SIM_POINTING_NOISE_DEG = 0.05  # the plant's angles are exact; keep the covariance well-conditioned
+
+
+def scenario_dirs() -> list[Path]:
+    """Where scenarios are found by name, first match wins."""
+    dirs = [Path(p) for p in os.environ.get("COMPANION_SCENARIOS", "").split(os.pathsep) if p]
+    dirs.append(Path(__file__).resolve().parents[1] / "scenarios")  # a source checkout
+    dirs.append(Path("/etc/companion/scenarios"))
+    dirs.append(Path(__file__).resolve().parent / "data")  # the embedded default
+    return dirs
+
+
+def find_scenario(name_or_path: str) -> Path:
+    p = Path(name_or_path)
+    if p.suffix == ".toml" and p.is_file():
+        return p
+    for d in scenario_dirs():
+        for candidate in (d / f"{name_or_path}.toml", d / name_or_path):
+            if candidate.is_file():
+                return candidate
+    where = ", ".join(str(d) for d in scenario_dirs())
+    raise UsageError(f"scenario {name_or_path!r}: not a file and not found by name in {where}")
+
+
+def port_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+@dataclass(frozen=True, slots=True)
+class Bounds:
+    d_min_m: float
+    d_max_m: float
+    e2_max_rad: float
+    in_view_min: float = MIN_IN_VIEW_FRACTION
+
+
+def paper_bounds(cfg: Config) -> Bounds:
+    return Bounds(cfg.law.R, cfg.law.R + cfg.law.R_max, cfg.law.theta_max)
+
+
+def violations(report: dict[str, Any], b: Bounds) -> list[str]:
+    """What in the plant's report breaks the paper's bounds (empty: all hold)."""
+    out = []
+    d = report["distance_m"]
+    if d["min"] is None or d["min"] < b.d_min_m or d["max"] > b.d_max_m:
+        out.append(f"d in [{d['min']}, {d['max']}] m, allowed [{b.d_min_m:g}, {b.d_max_m:g}]")
+    e2 = report["pointing_error_rad"]["max_abs"]
+    if e2 > b.e2_max_rad:
+        out.append(f"|e2| max {e2:.3f} rad > {b.e2_max_rad:.3f}")
+    if report["in_view_fraction"] < b.in_view_min or report["lost_events"] > 0:
+        out.append(
+            f"target in view {report['in_view_fraction']:.3f} of the time, {report['lost_events']} loss(es)"
+        )
+    return out
+
+
+def calibrated_camera(cam: CameraConfig, scenario: Scenario) -> CameraConfig:
+    """The simulated camera as a calibrated one: its intrinsics, mounting and noise known.
+
+    The plant's attitude and gimbal angles are exact, so the pointing error is only what the
+    pixel noise leaves (a real airframe's 1 deg would make the filter needlessly slow here).
+    """
+    c = scenario.camera
+    return replace(
+        cam,
+        width_px=c.width_px,
+        height_px=c.height_px,
+        hfov_deg=c.hfov_deg,
+        vfov_deg=c.vfov_deg,
+        pan_deg=c.pan_deg,
+        tilt_deg=c.tilt_deg,
+        noise_px=max(c.noise_px, 0.1),
+        attitude_noise_deg=SIM_POINTING_NOISE_DEG,
+        latency_s=c.latency_s,
+        geo_noise_m=max(c.noise_m, 0.05),
+    )
+
+
+@dataclass(slots=True)
+class Flight:
+    report: dict[str, Any]
+    app: App
+    plant: Plant
+
+
+async def fly(
+    scenario: Scenario,
+    cfg: Config,
+    autopilot: str = "px4",
+    speedup: float = 10.0,
+    lockstep: bool = False,
+    backend: str = "pymavlink",
+    app_port: int = 0,
+    plant_port: int = 0,
+    log_dir: Path | None = None,
+    detections: str | None = None,
+    live: bool | None = False,
+    engage: bool = True,
+    start_airborne: bool = True,
+    plant_hook: Any = None,
+) -> Flight:
+    """Run the plant and the tracker together to the scenario's end; return the report.
+
+    Port 0 picks a free port. The app listens (udpin) on app_port; the plant listens on
+    plant_port and sends to the app. plant_hook(plant, app) -> awaitable, if given, runs
+    alongside the flight (tests use it to inject events).
+    """
+    if app_port == 0 and backend == "mavsdk":
+        app_port = _free_udp_port()  # MAVSDK cannot tell which port it bound
+    cfg = replace(
+        cfg,
+        vehicle=replace(cfg.vehicle, connect=f"udpin://127.0.0.1:{app_port}", autopilot=autopilot),
+        camera=calibrated_camera(cfg.camera, scenario),
+    )
+    app = make_app(cfg, backend, detections, engage=engage, log_dir=log_dir, live=live)
+    app_task = asyncio.get_running_loop().create_task(app.run())
+    started = asyncio.get_running_loop().create_task(app.started.wait())
+    await asyncio.wait({app_task, started}, return_when=asyncio.FIRST_COMPLETED)
+    if app_task.done():
+        started.cancel()
+        app_task.result()  # raises the app's start failure
+        raise RuntimeError("the app stopped before it started")
+    if app_port == 0:
+        app_port = app.backend.vehicle.transport.local_address[1]  # type: ignore[attr-defined]
+    plant = Plant(
+        scenario,
+        PlantConfig(
+            autopilot=autopilot,
+            listen=f"udp:127.0.0.1:{plant_port}",
+            out=(f"127.0.0.1:{app_port}",),
+            speedup=speedup,
+            lockstep=lockstep,
+            start_airborne=start_airborne,
+        ),
+    )
+    await plant.start(trace_path=log_dir / cmd_plot.TRACE_NAME if log_dir is not None else None)
+    hook = asyncio.get_running_loop().create_task(plant_hook(plant, app)) if plant_hook is not None else None
+    try:
+        report = await plant.run_until_done()
+    finally:
+        if hook is not None:
+            hook.cancel()
+        app.stop.set()
+        await app_task
+        await plant.stop()
+    return Flight(report, app, plant)
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = load_config(args.config)
+    scenario = load_scenario(find_scenario(args.scenario))
+    if not (math.isfinite(args.speedup) and 0.1 <= args.speedup <= 1000.0):
+        raise UsageError(f"--speedup {args.speedup}: expected a number in [0.1, 1000]")
+    cfg = replace(cfg, law=replace(cfg.law, R=scenario.R))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    default_app, default_plant = PX4_PORTS if args.autopilot == "px4" else ARDUPILOT_PORTS
+    app_port = args.port if args.port is not None else (default_app if port_free(default_app) else 0)
+    plant_port = (
+        args.plant_port if args.plant_port is not None else (default_plant if port_free(default_plant) else 0)
+    )
+    setup_logging(args.verbose)
+    log.info(
+        "demo: scenario %s (%.0f s), %s flavour, %s", scenario.name, scenario.duration_s,
+        args.autopilot, "lockstep" if args.lockstep else f"speed-up {args.speedup:g}x",
+    )  # fmt: skip
+    flight = asyncio.run(
+        fly(
+            scenario,
+            cfg,
+            args.autopilot,
+            args.speedup,
+            args.lockstep,
+            args.backend,
+            app_port,
+            plant_port,
+            out,
+            live=None,
+        )
+    )
+    report = flight.report
+    text = json.dumps(report, indent=2)
+    print(text)
+    (Path(args.report) if args.report else out / "report.json").write_text(text + "\n", encoding="utf-8")
+    for p in cmd_plot.plot_dir(out, out / "figures", scenario.name, cfg.law.R, cfg.law.R_max):
+        log.info("figure %s", p)
+    bad = violations(report, paper_bounds(cfg))
+    for v in bad:
+        log.error("paper bound violated: %s", v)
+    if not bad:
+        log.info("paper bounds hold: d in [%g, %g] m, |e2| <= %.3f rad, target in view",
+                 cfg.law.R, cfg.law.R + cfg.law.R_max, cfg.law.theta_max)  # fmt: skip
+    return 1 if bad else 0
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("demo", help="fly a scenario: plant and tracker in one process over UDP")
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="NAME|FILE",
+                   help=f"scenario name or file (default {DEFAULT_SCENARIO})")  # fmt: skip
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    p.add_argument("--speedup", type=float, default=10.0, help="plant time / wall time (default 10)")
+    p.add_argument("--lockstep", action="store_true", help="plant steps on each setpoint instead")
+    p.add_argument("--report", metavar="FILE", help="write the report here (default OUT/report.json)")
+    p.add_argument("--out", default="out/demo", metavar="DIR", help="logs and figures (default out/demo)")
+    p.add_argument("--port", type=int, help="the app's UDP port (default 14540 if free, else any)")
+    p.add_argument("--plant-port", type=int, help="the plant's UDP port (default 14580 if free, else any)")
+    add_common(p)
+    p.set_defaults(func=run)
