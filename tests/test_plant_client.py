@@ -6,21 +6,23 @@ Also home of `MavClient`, the small asyncio pymavlink peer the other plant tests
 from __future__ import annotations
 
 import asyncio
+import itertools
 import math
 import os
 import random
 import socket
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 os.environ["MAVLINK20"] = "1"
-import pymap3d  # noqa: E402
-import pytest  # noqa: E402
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+import pymap3d
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sim_bridge import Plant, PlantConfig, load_scenario  # noqa: E402
+from sim_bridge import Plant, PlantConfig, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "sudden-turn.toml"
@@ -40,6 +42,7 @@ class MavClient(asyncio.DatagramProtocol):
         self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         self.mav.robust_parsing = True
         self.log: list[Any] = []
+        self.arrived: list[float] = []  # time.monotonic() of each message in log
         self.on_message: Callable[[Any], None] | None = None
         self._changed = asyncio.Event()
         self._udp: asyncio.DatagramTransport | None = None
@@ -83,6 +86,7 @@ class MavClient(asyncio.DatagramProtocol):
     def _feed(self, data: bytes) -> None:
         for msg in self.mav.parse_buffer(data) or []:
             self.log.append(msg)
+            self.arrived.append(time.monotonic())
             if self.on_message is not None:
                 self.on_message(msg)
         self._changed.set()
@@ -119,7 +123,9 @@ class MavClient(asyncio.DatagramProtocol):
         return await asyncio.wait_for(scan(), timeout_s)
 
     async def ack(self, cmd: int, start: int = 0, timeout_s: float = 10.0) -> int:
-        msg = await self.wait_for(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, timeout_s, start)
+        msg = await self.wait_for(
+            lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, timeout_s, start
+        )
         return msg.result
 
     def close(self) -> None:
@@ -205,14 +211,18 @@ async def test_set_message_interval_and_request_message_are_acknowledged_and_obe
     run = asyncio.create_task(plant.run_until_done())
     try:
         await client.wait_for(of("HEARTBEAT", 1))
-        client.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100_000)
+        client.command(
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 100_000
+        )
         assert await client.ack(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) == mavlink.MAV_RESULT_ACCEPTED
         mark = len(client.log)
         first = await client.wait_for(of("LOCAL_POSITION_NED"), start=mark)
         later = [first]
         while len(later) < 6:
-            later.append(await client.wait_for(of("LOCAL_POSITION_NED"), start=client.log.index(later[-1]) + 1))
-        gaps = {b.time_boot_ms - a.time_boot_ms for a, b in zip(later[1:], later[2:], strict=False)}
+            later.append(
+                await client.wait_for(of("LOCAL_POSITION_NED"), start=client.log.index(later[-1]) + 1)
+            )
+        gaps = {b.time_boot_ms - a.time_boot_ms for a, b in itertools.pairwise(later[1:])}
         assert gaps == {100}
         mark = len(client.log)
         client.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
