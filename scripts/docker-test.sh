@@ -7,7 +7,7 @@
 #      (cached: skipped when the image exists; DOCKER_TEST_REBUILD_BASE=1 forces it);
 #   3. build the Dockerfile on that base (--build-arg BASE_IMAGE=...), host network for pip;
 #   4. check the image's configuration (non-root user, ENTRYPOINT, default CMD);
-#   5. run the demo inside the container and check its exit code and report.
+#   5. run the demo inside the container; check its exit code and its JSON report's numbers.
 # Each step prints its wall-clock time.
 set -euo pipefail
 
@@ -111,13 +111,14 @@ podman run --rm "$IMAGE" --help >/dev/null || fail "companion --help failed in t
 done_step
 
 step "demo inside the container"
+# --network none: the demo's plant and tracker talk over the container's own loopback.
 set +e
-podman run --rm "$IMAGE" paper --case turn >"$WORK/demo.out" 2>"$WORK/demo.err"
+podman run --rm --network none "$IMAGE" demo >"$WORK/report.json" 2>"$WORK/demo.log"
 rc=$?
 set -e
-cat "$WORK/demo.out"
-[[ $rc -eq 0 ]] || { cat "$WORK/demo.err" >&2; fail "demo exited with $rc"; }
-grep -q "paper's claims      hold" "$WORK/demo.out" || fail "the demo's report does not say the claims hold"
+tail -n 3 "$WORK/demo.log"
+[[ $rc -eq 0 ]] || { cat "$WORK/demo.log" >&2; fail "demo exited with $rc (report: $WORK/report.json)"; }
+python3 scripts/check_demo_report.py "$WORK/report.json" || fail "the demo's report breaks the bounds"
 done_step
 
 echo "docker-test: OK ($IMAGE on $BASE_IMAGE)"

@@ -1,4 +1,5 @@
-"""The Dockerfile: hadolint finds nothing, and it has the shape issue 8 asks for.
+"""The Dockerfile: hadolint finds nothing, and it has the shape issue 8 asks for; and the
+check that `make docker-test` applies to the demo's report from inside the container.
 
 Building and running the image is `make docker-test` (podman, minutes); these checks are
 the fast part that runs in `make test`.
@@ -6,12 +7,16 @@ the fast part that runs in `make test`.
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import math
 import shlex
 import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from types import ModuleType
+from typing import Any
 
 import pytest
 
@@ -161,3 +166,65 @@ def test_dockerignore_keeps_every_path_the_dockerfile_copies(
             name = source.rstrip("/")
             assert name in allowed, f"COPY {source}: excluded by .dockerignore"
             assert (ROOT / name).exists(), f"COPY {source}: not in the source tree"
+
+
+# ---- scripts/check_demo_report.py ----------------------------------------------------
+
+
+def load_checker() -> ModuleType:
+    path = ROOT / "scripts" / "check_demo_report.py"
+    spec = importlib.util.spec_from_file_location("check_demo_report", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def good_report() -> dict[str, Any]:
+    """The numbers a sound sudden-turn demo reports (R = 10 m, R_max = 5 m)."""
+    return {
+        "distance_m": {"min": 10.02, "max": 14.1},
+        "pointing_error_rad": {"max_abs": 0.21},
+        "in_view_fraction": 1.0,
+        "lost_events": 0,
+        "offboard_fraction": 0.97,
+        "setpoint_rate_hz": 49.8,
+    }
+
+
+def test_report_check_accepts_a_run_within_the_paper_bounds() -> None:
+    assert load_checker().problems(good_report(), 10.0, 5.0, math.pi / 12) == []
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "named"),
+    [
+        (("distance_m", "min"), 9.5, "distance"),
+        (("distance_m", "max"), 15.5, "distance"),
+        (("pointing_error_rad", "max_abs"), 0.3, "|e2|"),
+        (("in_view_fraction",), 0.9, "in view"),
+        (("lost_events",), 1, "loss"),
+        (("offboard_fraction",), 0.2, "offboard"),
+        (("setpoint_rate_hz",), 1.0, "setpoint rate"),
+        (("distance_m", "max"), math.nan, "non-finite"),
+        (("distance_m", "min"), None, "lacks a number"),
+    ],
+)
+def test_report_check_names_each_broken_bound(path: tuple[str, ...], value: Any, named: str) -> None:
+    report = good_report()
+    parent: Any = report
+    for key in path[:-1]:
+        parent = parent[key]
+    parent[path[-1]] = value
+    found = load_checker().problems(report, 10.0, 5.0, math.pi / 12)
+    assert len(found) == 1 and named in found[0], found
+
+
+def test_report_check_exits_1_on_a_file_that_is_not_a_report(tmp_path: Path) -> None:
+    checker = load_checker()
+    bad = tmp_path / "report.json"
+    bad.write_text("Traceback (most recent call last):\n")
+    assert checker.main([str(bad)]) == 1
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps(good_report()))
+    assert checker.main([str(good)]) == 0
