@@ -4,8 +4,9 @@ Names (``[law] law = ...`` in the config): ``paper`` (Xin & Fang 2011 as written
 ``ardupilot-follow`` (ArduCopter FOLLOW mode), ``px4-follow`` (PX4 Follow Target) and
 ``paper-plus`` (the paper's law with acceleration relief). Each returns a
 ``companion.controller.Controller``; the baselines take their follow distance from the
-law's R so that every law is asked for the same geometry. The interface is documented in
-companion/controller.py.
+law's R so that every law is asked for the same geometry, and their speed and acceleration
+bounds (WPNAV_SPEED/WPNAV_ACCEL, MPC_XY_VEL_MAX) from the limits, as a user would set them
+for the airframe. The interface is documented in companion/controller.py.
 """
 
 from __future__ import annotations
@@ -36,9 +37,18 @@ def make_controller(name: str, params: LawParams, limit_params: LimitParams | No
     if name == "paper":
         return PaperController(params, limit_params)
     if name == "ardupilot-follow":
-        return ArduPilotFollow(replace(ArduPilotFollowParams(), offset_behind_m=params.R))
+        return ArduPilotFollow(
+            replace(
+                ArduPilotFollowParams(),
+                offset_behind_m=params.R,
+                wpnav_speed_m_s=limit_params.max_speed_m_s,
+                wpnav_accel_m_s2=limit_params.max_accel_m_s2,
+            )
+        )
     if name == "px4-follow":
-        return Px4Follow(replace(Px4FollowParams(), flw_tgt_dst_m=params.R))
+        return Px4Follow(
+            replace(Px4FollowParams(), flw_tgt_dst_m=params.R, mpc_xy_vel_max_m_s=limit_params.max_speed_m_s)
+        )
     if name == "paper-plus":
         return PaperPlus(params, limit_params)
     raise ValueError(f"unknown law {name!r}: expected one of {', '.join(NAMES)}")
