@@ -66,7 +66,7 @@ class TrackerConfig:
     detection_timeout_s: float = 0.5  # no detection this long: TRACK -> COAST
     link_timeout_s: float = 3.0  # no autopilot HEARTBEAT this long (wall clock): LINK_LOST
     state_timeout_s: float = 0.5  # no vehicle state this long (wall clock): send zero velocity
-    prediction_lead_s: float = 0.05  # the setpoint acts this long after the state it answers
+    prediction_lead_s: float = 0.02  # the setpoint acts this long after the state it answers
     gimbal: str = "fixed"
     engage: str = "pilot"  # "pilot": wait for OFFBOARD/GUIDED; "auto": switch when ready
     retake_control: bool = False  # after a pilot takeover, take control back on reacquisition
