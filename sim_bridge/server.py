@@ -200,6 +200,7 @@ class Plant:
         self.ground_truth = GroundTruth(scenario.name, cfg.autopilot, scenario.R, scenario.settle_s)
         self.truth = self._sample(0.0)
         self.ground_truth.record(self.truth)
+        self.camera.capture(0.0, self.vehicle.state, self.gimbal.pose, self.target.state)
         self.setpoints_received = 0
         self.detections_sent = 0
         self.done = asyncio.Event()
