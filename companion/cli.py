@@ -11,7 +11,13 @@ from companion.errors import EXIT_USAGE, RuntimeFailure, UsageError
 from sim_bridge.scenario import ScenarioError
 
 # Each entry: a module with `add_parser(subparsers)` that sets `func(args) -> int` as default.
-SUBCOMMANDS = ("companion.cmd_paper", "companion.cmd_run", "companion.cmd_demo", "companion.cmd_plot")
+SUBCOMMANDS = (
+    "companion.cmd_paper",
+    "companion.cmd_run",
+    "companion.cmd_demo",
+    "companion.cmd_plot",
+    "companion.cmd_eval",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

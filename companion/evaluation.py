@@ -83,9 +83,9 @@ DEFAULT_LAWS = ("paper", "ardupilot-follow", "px4-follow", "paper-plus")
 METRICS = (
     ("in_view_fraction", "in view", "%", "mean"),
     ("lost_events", "lost", "count", "mean"),
-    ("distance_error_rms_m", "|d-R| rms", "m", "mean"),
-    ("distance_error_max_m", "|d-R| max", "m", "mean"),
-    ("e2_max_abs_deg", "max |e2|", "deg", "mean"),
+    ("distance_error_rms_m", "d-R rms", "m", "mean"),
+    ("distance_error_max_m", "d-R max", "m", "mean"),
+    ("e2_max_abs_deg", "e2 max", "deg", "mean"),
     ("lateral_accel_max_m_s2", "max a_lat", "m/s^2", "mean"),
     ("control_effort_rms_m_s2", "effort", "m/s^2 rms", "mean"),
     ("hold_fraction", "hold", "%", "mean"),
@@ -561,7 +561,7 @@ def random_manoeuvres_toml(seed: int, duration_s: float = 45.0) -> str:
     camera = "\n".join(f"{k} = {v!r}" for k, v in _SUITE_CAMERA.items())
     text = (
         f'name = "random-{seed}"\n'
-        f'description = "seeded random manoeuvres (seed {seed}): 2-5 s legs, 3-12 m/s, turns up to 40 deg/s"\n'
+        f'description = "seeded random manoeuvres (seed {seed}): 2-5 s legs, 3-12 m/s, turns <= 40 deg/s"\n'
         f"duration_s = {duration_s}\nsettle_s = 6.0\nseed = {seed}\n\n"
         "[vehicle]\nnorth = 0.0\neast = 0.0\nalt = 10.0\nyaw_deg = 0.0\nmax_speed = 18.0\nmax_accel = 5.0\n\n"
         "[target]\nnorth = 10.0\neast = 0.0\nheading_deg = 0.0\nspeed = 3.0\n\n"
