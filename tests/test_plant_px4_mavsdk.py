@@ -30,14 +30,22 @@ async def test_mavsdk_arms_takes_off_starts_offboard_and_the_vehicle_moves_and_t
             await action.arm()
             assert ap.armed
             await action.takeoff()
-            await plant.wait_until(lambda p: p.autopilot.mode == "AUTO.LOITER" and p.truth.vehicle.down < -2.0, 30)
+            await plant.wait_until(
+                lambda p: p.autopilot.mode == "AUTO.LOITER" and p.truth.vehicle.down < -2.0, 30
+            )
 
             await offboard.set_velocity_body(VelocityBodyYawspeed(0.0, 0.0, 0.0, 0.0))
             # PX4 refuses OFFBOARD until the setpoint stream has run for about a second.
             with pytest.raises(OffboardError):
                 await offboard.start()
             assert ap.mode == "AUTO.LOITER"
-            await plant.wait_until(lambda p: p.clock.t_s - p.autopilot.stream_start_t_s > 1.2, 30)
+            await plant.wait_until(
+                lambda p: (
+                    p.autopilot.offboard_signal(p.clock.t_s)
+                    and p.clock.t_s - p.autopilot.stream_start_t_s > 1.2
+                ),
+                30,
+            )
             await offboard.start()
             assert ap.mode == "OFFBOARD"
 
@@ -49,7 +57,9 @@ async def test_mavsdk_arms_takes_off_starts_offboard_and_the_vehicle_moves_and_t
             pv1 = await telemetry.position_velocity_ned()
             yaw1 = math.radians((await telemetry.heading()).heading_deg)
 
-            moved = math.hypot(pv1.position.north_m - pv0.position.north_m, pv1.position.east_m - pv0.position.east_m)
+            moved = math.hypot(
+                pv1.position.north_m - pv0.position.north_m, pv1.position.east_m - pv0.position.east_m
+            )
             speed = math.hypot(pv1.velocity.north_m_s, pv1.velocity.east_m_s)
             turned = math.degrees(math.remainder(yaw1 - yaw0, 2 * math.pi))
             assert moved > 6.0 and speed == pytest.approx(3.0, abs=0.5)
