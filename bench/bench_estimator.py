@@ -19,7 +19,8 @@ from scipy.stats import chi2
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-from estimator_tracks import (  # noqa: E402  (the shared track module lives with the tests)
+# the shared track module lives with the tests
+from estimator_tracks import (
     DEGRADED,
     TRACKS,
     detections,
@@ -30,7 +31,7 @@ from estimator_tracks import (  # noqa: E402  (the shared track module lives wit
     turn_response,
 )
 
-from companion.estimator import MODELS, EstimatorParams, TargetEstimator  # noqa: E402
+from companion.estimator import MODELS, EstimatorParams, TargetEstimator
 
 RESULTS = Path(__file__).with_name("estimator_results.json")
 SEEDS = range(20)

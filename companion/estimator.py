@@ -340,9 +340,10 @@ class TargetEstimator:
         is_lost = age_s > p.lost_after_s or pos_sigma > p.lost_pos_sigma_m
         heading_valid = self._heading_valid(xp, Pp) and not is_lost
         heading = float(xp[PSI])
-        if not heading_valid and track.held_heading_rad is not None:
-            heading = track.held_heading_rad
         slow = xp[V] < p.min_speed_m_s
+        # only a slow target's course is noise; a moving one keeps the filter's, flagged
+        if slow and track.held_heading_rad is not None:
+            heading = track.held_heading_rad
         # R_t = v/omega -> 0 with a stopped target would make the law's g equal omega_t
         yaw_rate = 0.0 if slow else float(np.clip(xp[OMEGA], -p.max_yaw_rate_rad_s, p.max_yaw_rate_rad_s))
         quality = 0.0

@@ -1,0 +1,101 @@
+"""Issue 3's accuracy claims for the default model, on tracks from sim_bridge's target model.
+
+15 Hz detections, 0.5 m (1 sigma) position noise, seeded. Bounds that the issue leaves to us
+are the measured values (bench/bench_estimator.py, docs/estimator.md) with some margin.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from estimator_tracks import (
+    DEGRADED,
+    OCCLUSION_S,
+    accuracy,
+    detections,
+    mean_accuracy,
+    mean_nees,
+    occlusion_response,
+    run,
+    truth_of,
+    turn_response,
+)
+from scipy.stats import chi2
+
+from companion.estimator import EstimatorParams
+
+DEFAULT = EstimatorParams()
+SEEDS = range(10)
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_straight_5_m_s_speed_within_0_2_m_s_and_course_within_3_deg_rms_after_3_s(seed: int) -> None:
+    truth = truth_of("straight")
+    acc = accuracy(run(DEFAULT, truth, detections(truth, seed)), from_s=3.0)
+    assert acc.speed_rms_m_s < 0.2
+    assert acc.course_rms_deg < 3.0
+
+
+def test_sudden_30_deg_s_turn_rate_within_20_percent_in_1_5_s_without_50_percent_overshoot() -> None:
+    r = turn_response(DEFAULT, range(20))
+    assert r.settle_s <= 1.5  # the mean estimate stays within 20 % from here on
+    assert r.peak_ratio <= 1.5
+    assert r.settled_rms_deg_s < 8.0  # the noise around it, per run (measured 6.1)
+
+
+@pytest.mark.parametrize(
+    ("track", "pos_m", "speed_m_s", "course_deg", "yaw_rate_deg_s"),
+    [
+        # measured (10 seeds, default model): 0.41, 0.38, 21.7, 40.7
+        ("zigzag", 0.6, 0.6, 28.0, 48.0),
+        # measured: 0.38, 0.95, 3.5, 6.5
+        ("stop_and_go", 0.6, 1.3, 6.0, 10.0),
+        # measured: 0.45, 1.14, 16.9, 7.2
+        ("acceleration", 0.7, 1.5, 22.0, 11.0),
+    ],
+)
+def test_manoeuvres_keep_the_errors_within_the_stated_bounds(
+    track: str, pos_m: float, speed_m_s: float, course_deg: float, yaw_rate_deg_s: float
+) -> None:
+    acc = mean_accuracy(DEFAULT, track, SEEDS)
+    assert acc.pos_rms_m < pos_m
+    assert acc.speed_rms_m_s < speed_m_s
+    assert acc.course_rms_deg < course_deg
+    assert acc.yaw_rate_rms_deg_s < yaw_rate_deg_s
+
+
+@pytest.mark.parametrize("track", ["straight", "sudden_turn"])
+def test_dropouts_latency_and_outliers_cost_at_most_1_5x_the_clean_errors(track: str) -> None:
+    truth = truth_of(track)
+    injected = rejected = accepted = fused = 0
+    for seed in SEEDS:
+        res = run(DEFAULT, truth, detections(truth, seed, DEGRADED))
+        injected += res.outliers_injected
+        accepted += res.outliers_accepted
+        rejected += res.results["outlier"]
+        fused += res.results["accepted"]
+    assert injected > 50
+    assert accepted == 0  # every false hit 20-50 m away was gated out...
+    assert injected <= rejected <= injected + 0.01 * fused  # ...and counted; < 1 % true hits lost
+    clean = mean_accuracy(DEFAULT, track, SEEDS)
+    degraded = mean_accuracy(DEFAULT, track, SEEDS, DEGRADED)
+    assert degraded.speed_rms_m_s <= 1.5 * clean.speed_rms_m_s
+    assert degraded.course_rms_deg <= 1.5 * clean.course_rms_deg
+    assert degraded.yaw_rate_rms_deg_s <= 1.5 * clean.yaw_rate_rms_deg_s
+
+
+def test_position_nees_over_50_runs_is_inside_the_chi_square_95_percent_bounds() -> None:
+    runs = 50
+    nees = mean_nees(DEFAULT, "sudden_turn", range(runs))
+    lo, hi = (chi2.ppf(q, 2 * runs) / runs for q in (0.025, 0.975))
+    assert lo <= nees.mean() <= hi
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_a_5_s_occlusion_is_flagged_lost_in_time_and_recovers_within_1_s(seed: int) -> None:
+    assert OCCLUSION_S[1] - OCCLUSION_S[0] == 5.0
+    r = occlusion_response(DEFAULT, seed)
+    assert r.lost_after_s <= DEFAULT.lost_after_s + 1.0 / 15.0 + 1e-9  # the next tick after the bound
+    assert r.recovered_after_s <= 1.0
+    assert math.isfinite(r.recovered_after_s)
