@@ -242,8 +242,9 @@ def run(args: argparse.Namespace) -> int:
     for v in bad:
         log.error("paper bound violated: %s", v)
     if not bad:
+        b = paper_bounds(cfg)
         log.info("paper bounds hold: d in [%g, %g] m, |e2| <= %.3f rad, target in view",
-                 cfg.law.R, cfg.law.R + cfg.law.R_max, cfg.law.theta_max)  # fmt: skip
+                 b.d_min_m, b.d_max_m, b.e2_max_rad)  # fmt: skip
     return 1 if bad else 0
 
 
