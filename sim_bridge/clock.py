@@ -16,6 +16,8 @@ from __future__ import annotations
 import asyncio
 import time
 
+RECENT_STATES = 100  # states whose answer can still be timed (2 s at 50 Hz)
+
 
 class PlantClock:
     """Plant time and the wall-clock pacing of steps."""
@@ -41,8 +43,8 @@ class PlantClock:
         self._awaited_ms = 0
         self.answered_once = False
         self.timeouts = 0
-        self.latencies_s: list[float] = []
-        self._sent_wall_s = 0.0
+        self.latencies_s: list[float] = []  # wall time from a state to its answer, any pacing
+        self._sent_wall_s: dict[int, float] = {}  # recent states' send times by time_boot_ms
 
     @property
     def t_s(self) -> float:
@@ -72,12 +74,16 @@ class PlantClock:
         """The state stamped time_boot_ms went out; its answer is awaited from now."""
         self._awaited_ms = time_boot_ms
         self._answer.clear()
-        self._sent_wall_s = time.monotonic()
+        if len(self._sent_wall_s) > RECENT_STATES:
+            del self._sent_wall_s[next(iter(self._sent_wall_s))]
+        self._sent_wall_s.setdefault(time_boot_ms, time.monotonic())
 
     def setpoint_stamp(self, time_boot_ms: int) -> None:
         """A setpoint arrived stamped time_boot_ms: the answer if it is not older than the state."""
+        sent = self._sent_wall_s.pop(time_boot_ms, None)
+        if sent is not None:
+            self.latencies_s.append(time.monotonic() - sent)
         if time_boot_ms >= self._awaited_ms and not self._answer.is_set():
-            self.latencies_s.append(time.monotonic() - self._sent_wall_s)
             self.answered_once = True
             self._answer.set()
 

@@ -456,7 +456,7 @@ class Plant:
 
     def _emit_streams(self, names: tuple[str, ...]) -> None:
         for name in names:
-            if name == STATE_MESSAGE and self.config.lockstep:
+            if name == STATE_MESSAGE:
                 self.clock.state_sent(self.clock.time_boot_ms)
             for compid, msg in self._build(name):
                 self._send(compid, msg)
@@ -769,8 +769,7 @@ class Plant:
             refused = self.autopilot.offer_setpoint(sp, t)
             if refused is not None:
                 self.refused[refused] += 1
-            if self.config.lockstep:
-                self.clock.setpoint_stamp(msg.time_boot_ms)
+            self.clock.setpoint_stamp(msg.time_boot_ms)
         elif mtype in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(msg)
         elif mtype == "SET_MODE":
