@@ -124,3 +124,34 @@ async def test_ardupilot_over_udp_refuses_setpoints_outside_guided_and_obeys_a_s
         app.close()
         gcs.close()
         await plant.stop()
+
+
+async def test_ardupilot_default_layout_serves_tcp_and_sends_udp_out_and_survives_tcp_garbage() -> None:
+    gcs = await MavClient.udp()  # where sim_vehicle.py's MAVProxy would send: 14550
+    cfg = PlantConfig(autopilot="ardupilot", listen="tcp:127.0.0.1:0", out=(f"127.0.0.1:{gcs.port}",),
+                      speedup=8.0, duration_s=600.0)  # fmt: skip
+    plant = Plant(load_scenario(SCENARIO), cfg)
+    await plant.start()
+    run = asyncio.create_task(plant.run_until_done())
+    assert plant.bound_port is not None and plant.out_port is not None
+    tcp = await MavClient.tcp(plant.bound_port)
+    try:
+        await gcs.wait_for(of("HEARTBEAT", 1))
+        await tcp.wait_for(of("EKF_STATUS_REPORT", 1))
+        # Garbage may open a fake packet that swallows what follows; zeros (no magic byte) close it.
+        tcp.send_raw(bytes(range(256)) * 20 + bytes(300))
+        gcs.command(
+            mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION
+        )  # replies to out_port
+        assert await gcs.ack(mavlink.MAV_CMD_REQUEST_MESSAGE) == mavlink.MAV_RESULT_ACCEPTED
+        await tcp.wait_for(of("HOME_POSITION", 1))
+        await plant.wait_until(lambda p: p.counters["bad_bytes"] > 1000, 5)
+        mark = len(tcp.log)
+        tcp.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert await tcp.ack(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mark) == mavlink.MAV_RESULT_ACCEPTED
+        assert plant.autopilot.armed and plant.counters["handler_errors"] == 0
+    finally:
+        run.cancel()
+        tcp.close()
+        gcs.close()
+        await plant.stop()

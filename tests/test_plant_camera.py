@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import math
 
 import numpy as np
 import pymap3d
 import pytest
-from test_plant_client import SCENARIO, MavClient, of
+from test_plant_client import SCENARIO, MavClient, mavlink, of
 
 from sim_bridge import Plant, PlantConfig, load_scenario
 from sim_bridge.camera import CameraModel, in_view, project
@@ -151,3 +152,29 @@ async def test_follow_target_beacon_reports_at_its_rate_out_of_view_too() -> Non
     assert [m.timestamp for m in beacon] == [500 * k for k in range(len(beacon))] and len(beacon) >= 9
     assert beacon[0].est_capabilities == 0b11
     assert plant.ground_truth.in_view_n == 0
+
+
+async def test_gimbal_manager_commands_on_the_wire_are_acked_and_point_the_camera() -> None:
+    client = await MavClient.udp()
+    cfg = PlantConfig(listen="udp:127.0.0.1:0", out=(f"127.0.0.1:{client.port}",), speedup=10.0,
+                      start_airborne=True, duration_s=600.0)  # fmt: skip
+    plant = Plant(load_scenario(SCENARIO), cfg)
+    await plant.start()
+    run = asyncio.create_task(plant.run_until_done())
+    try:
+        await client.wait_for(of("HEARTBEAT", 154))
+        client.command(mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, -80.0, 20.0, math.nan, math.nan, 0, 0, 0,
+                       compid=154)  # fmt: skip
+        assert await client.ack(mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW) == mavlink.MAV_RESULT_ACCEPTED
+        ack = next(m for m in reversed(client.log) if m.get_type() == "COMMAND_ACK")
+        assert ack.get_srcComponent() == 154
+        await plant.wait_until(lambda p: abs(math.degrees(p.gimbal.pose.tilt) - 80.0) < 0.01, 10)
+        assert math.degrees(plant.gimbal.pose.pan) == pytest.approx(20.0)
+        client.send(client.mav.gimbal_manager_set_pitchyaw_encode(1, 1, 0, 0, math.radians(-30.0), math.nan,
+                                                                  math.nan, math.nan))  # fmt: skip
+        await plant.wait_until(lambda p: abs(math.degrees(p.gimbal.pose.tilt) - 30.0) < 0.01, 10)
+        assert math.degrees(plant.gimbal.pose.pan) == pytest.approx(20.0)  # NaN yaw: unchanged
+    finally:
+        run.cancel()
+        client.close()
+        await plant.stop()
