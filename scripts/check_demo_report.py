@@ -5,6 +5,7 @@ is one check, these numbers are another (a demo that exits 0 but reports nonsens
 Standard library only: it runs on the host's python3, outside the project's venv.
 
     python3 scripts/check_demo_report.py REPORT.json [--R 10] [--R-max 5] [--theta-max 0.2618]
+                                         [--d-slack 0.1]
 """
 
 from __future__ import annotations
@@ -18,11 +19,16 @@ from pathlib import Path
 from typing import Any
 
 MIN_IN_VIEW_FRACTION = 0.99  # the demo's own slack: one 20 ms sample at a frame edge
+# The demo's documented distance slack (companion/cmd_demo.py D_SLACK_M): a camera-fed filter
+# sees a turn begin a few frames late, and the vehicle closes a few cm more than the paper's d >= R.
+D_SLACK_M = 0.1
 MIN_OFFBOARD_FRACTION = 0.5  # the app must have been in command for most of the run
 MIN_SETPOINT_RATE_HZ = 2.0  # below this PX4 leaves OFFBOARD
 
 
-def problems(report: dict[str, Any], R_m: float, R_max_m: float, theta_max_rad: float) -> list[str]:
+def problems(
+    report: dict[str, Any], R_m: float, R_max_m: float, theta_max_rad: float, d_slack_m: float = D_SLACK_M
+) -> list[str]:
     """Every way the report breaks the bounds; empty when it is a good tracking run."""
     out: list[str] = []
     try:
@@ -37,8 +43,9 @@ def problems(report: dict[str, Any], R_m: float, R_max_m: float, theta_max_rad: 
         return [f"report lacks a number: {exc!r}"]
     if not all(math.isfinite(v) for v in (d_min, d_max, e2_max, in_view, offboard, rate_hz)):
         return ["report has a non-finite number"]
-    if d_min < R_m or d_max > R_m + R_max_m:
-        out.append(f"distance in [{d_min:.3f}, {d_max:.3f}] m, not within [{R_m:g}, {R_m + R_max_m:g}]")
+    lo_m, hi_m = R_m - d_slack_m, R_m + R_max_m + d_slack_m
+    if d_min < lo_m or d_max > hi_m:
+        out.append(f"distance in [{d_min:.3f}, {d_max:.3f}] m, not within [{lo_m:g}, {hi_m:g}]")
     if e2_max > theta_max_rad:
         out.append(f"max |e2| {e2_max:.3f} rad > {theta_max_rad:.3f}")
     if in_view < MIN_IN_VIEW_FRACTION or lost > 0:
@@ -56,6 +63,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--R", type=float, default=10.0, help="desired distance, m")
     p.add_argument("--R-max", type=float, default=5.0, help="allowed growth of d in a turn, m")
     p.add_argument("--theta-max", type=float, default=math.pi / 12, help="allowed |e2|, rad")
+    p.add_argument("--d-slack", type=float, default=D_SLACK_M, help="slack on both distance bounds, m")
     args = p.parse_args(argv)
     try:
         report = json.loads(args.report.read_text(encoding="utf-8"))
@@ -65,7 +73,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not isinstance(report, dict):
         print(f"check_demo_report: {args.report}: not a JSON object", file=sys.stderr)
         return 1
-    found = problems(report, args.R, args.R_max, args.theta_max)
+    found = problems(report, args.R, args.R_max, args.theta_max, args.d_slack)
     for line in found:
         print(f"check_demo_report: {line}", file=sys.stderr)
     if not found:

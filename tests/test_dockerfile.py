@@ -196,6 +196,15 @@ def test_report_check_accepts_a_run_within_the_paper_bounds() -> None:
     assert load_checker().problems(good_report(), 10.0, 5.0, math.pi / 12) == []
 
 
+def test_report_check_allows_the_demos_distance_slack_and_no_more() -> None:
+    checker = load_checker()
+    report = good_report()
+    report["distance_m"]["min"] = 10.0 - 0.5 * checker.D_SLACK_M
+    assert checker.problems(report, 10.0, 5.0, math.pi / 12) == []
+    report["distance_m"]["min"] = 10.0 - 1.5 * checker.D_SLACK_M
+    assert checker.problems(report, 10.0, 5.0, math.pi / 12) != []
+
+
 @pytest.mark.parametrize(
     ("path", "value", "named"),
     [
