@@ -17,6 +17,10 @@ import asyncio
 import time
 
 RECENT_STATES = 100  # states whose answer can still be timed (2 s at 50 Hz)
+# A plant behind its schedule still yields this long per step: asyncio reads one datagram per
+# socket per loop pass, so an in-process client (tests, `companion demo`) would otherwise see its
+# socket overflow while the plant catches up. It caps a catch-up at about 2000 steps/s.
+MIN_YIELD_S = 0.0005
 
 
 class PlantClock:
@@ -65,9 +69,9 @@ class PlantClock:
 
     # --- speed-up pacing -----------------------------------------------------------------
     async def pace(self) -> None:
-        """Wait for the wall time of the next step (yield at least once, so input is read)."""
+        """Wait for the wall time of the next step, and never less than MIN_YIELD_S."""
         due = self.wall_start_s + (self.step_index + 1) * self.dt_s / self.speedup
-        await asyncio.sleep(max(0.0, due - time.monotonic()))
+        await asyncio.sleep(max(MIN_YIELD_S, due - time.monotonic()))
 
     # --- lockstep ------------------------------------------------------------------------
     def state_sent(self, time_boot_ms: int) -> None:

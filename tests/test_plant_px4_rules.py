@@ -171,25 +171,24 @@ async def test_pilot_takeover_event_puts_px4_in_position_mode_and_it_stays_there
 async def test_link_drop_silences_the_plant_and_plant_freeze_delivers_a_burst() -> None:
     events = (
         Event(at_s=2.0, kind="link_drop", duration_s=1.0),
-        Event(at_s=5.0, kind="plant_freeze", duration_s=4.0),
+        Event(at_s=4.0, kind="plant_freeze", duration_s=2.0),
     )
-    plant, client = await airborne_px4(events=events, speedup=10.0, duration_s=10.0)
+    plant, client = await airborne_px4(events=events, speedup=2.0, duration_s=7.0)
     try:
         await plant.run_until_done()
-        await client.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.time_boot_ms >= 9000)
+        await client.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.time_boot_ms >= 7000)
     finally:
         client.close()
         await plant.stop()
-    stamps = [m.time_boot_ms for m in client.log if m.get_type() == "LOCAL_POSITION_NED"]
-    assert not [s for s in stamps if 2000 <= s < 3000]  # nothing during the drop
-    assert 1980 in stamps and 3000 in stamps
     arrival = {
         m.time_boot_ms: t
         for m, t in zip(client.log, client.arrived, strict=True)
         if m.get_type() == "LOCAL_POSITION_NED"
     }
-    # Frozen: nothing for the 0.4 s of wall time 4 s of plant time take at speed-up 10 ...
-    assert arrival[5000] - arrival[4980] > 0.35
-    # ... then the missed steps come as a burst (a burst may overflow a socket buffer: UDP).
-    burst = [t for ms, t in arrival.items() if 5000 <= ms <= 9000]
-    assert len(burst) > 100 and max(burst) - min(burst) < 0.2
+    assert not [ms for ms in arrival if 2000 <= ms < 3000]  # nothing during the drop
+    assert 1980 in arrival and 3000 in arrival
+    # Frozen: nothing for the 1 s of wall time 2 s of plant time take at speed-up 2 ...
+    assert arrival[4000] - arrival[3980] > 0.9
+    # ... then the missed steps come as a burst, in far less than their 1 s share of the wall.
+    burst = [t for ms, t in arrival.items() if 4000 <= ms <= 6000]
+    assert len(burst) > 80 and max(burst) - min(burst) < 0.5
