@@ -112,8 +112,9 @@ done_step
 
 step "demo inside the container"
 # --network none: the demo's plant and tracker talk over the container's own loopback.
+# --lockstep: the plant steps on each setpoint, so a loaded machine cannot change the result.
 set +e
-podman run --rm --network none "$IMAGE" demo >"$WORK/report.json" 2>"$WORK/demo.log"
+podman run --rm --network none "$IMAGE" demo --lockstep >"$WORK/report.json" 2>"$WORK/demo.log"
 rc=$?
 set -e
 tail -n 3 "$WORK/demo.log"
