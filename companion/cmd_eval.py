@@ -35,6 +35,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seeds", type=int, default=3, help="seeds per (law, scenario, airframe) (default: 3)")
     p.add_argument("--source", choices=evaluation.SOURCES, default="estimator", help="target source")
     p.add_argument(
+        "--plant",
+        choices=evaluation.PLANTS,
+        default="models",
+        help="models: the pure plant models (fast); mavlink: the app over MAVLink against sim_bridge's "
+        "plant in lockstep (slow; estimator only)",
+    )
+    p.add_argument(
         "--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)"
     )
     p.add_argument("--cluster", metavar="ADDRESS", help="run on this Dask scheduler (pip install .[cluster])")
@@ -81,7 +88,9 @@ def run(args: argparse.Namespace) -> int:
             import distributed  # noqa: F401
         except ImportError:
             raise UsageError("--cluster needs Dask: pip install '.[cluster]'") from None
-    specs = evaluation.make_specs(files, laws, args.seeds, airframes, args.source)
+    if args.plant == "mavlink" and args.source != "estimator":
+        raise UsageError("--plant mavlink flies the app, whose target source is its estimator: drop --source")
+    specs = evaluation.make_specs(files, laws, args.seeds, airframes, args.source, args.plant)
     progress = None if args.quiet else evaluation.text_progress()
     try:
         results = evaluation.run_all(specs, jobs=args.jobs, cluster=args.cluster, progress=progress)

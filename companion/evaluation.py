@@ -101,6 +101,7 @@ class RunSpec:
     max_accel_m_s2: float
     seed: int
     source: str = "estimator"  # "estimator" (companion.estimator) or "oracle" (see above)
+    plant: str = "models"  # "models" (pure, here) or "mavlink" (the app and sim_bridge's Plant)
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,6 +167,7 @@ def in_view(
 # --- target sources -------------------------------------------------------------------------------
 
 SOURCES = ("estimator", "oracle")
+PLANTS = ("models", "mavlink")
 
 
 @dataclass(frozen=True, slots=True)
@@ -250,7 +252,9 @@ def _scenario_for(spec: RunSpec) -> Scenario:
 
 
 def fly(spec: RunSpec, trace: Trace | None = None) -> RunResult:
-    """Fly one run (module docstring) and measure it; deterministic in spec."""
+    """Fly one run (module docstring) and measure it; deterministic in spec on the models."""
+    if spec.plant == "mavlink":
+        return fly_on_plant(spec)
     sc = _scenario_for(spec)
     airframe = sc.vehicle.limits
     tc = TrackerConfig()
@@ -358,6 +362,44 @@ def fly(spec: RunSpec, trace: Trace | None = None) -> RunResult:
     )
 
 
+def fly_on_plant(spec: RunSpec) -> RunResult:
+    """The run flown over MAVLink: the app (companion.cmd_demo.fly, configs/paper.toml with the
+    spec's law) against sim_bridge's Plant in lockstep, PX4 flavour, measured by the plant's
+    ground-truth report. What differs from the models: the app's own estimator and detection
+    pipeline, the paper config's tracking gimbal, and the report's metrics (no control effort
+    or hold fraction: NaN). The plant's noise seed is the scenario's seed with the spec's."""
+    import asyncio
+
+    from companion.cmd_demo import PAPER_CONFIG
+    from companion.cmd_demo import fly as fly_app
+    from companion.config import load_config
+
+    sc = _scenario_for(spec)
+    sc = replace(sc, seed=sc.seed * 1000 + spec.seed)
+    cfg = load_config(PAPER_CONFIG)
+    airframe = sc.vehicle.limits
+    cfg = replace(
+        cfg,
+        law_name=spec.law,
+        law=replace(cfg.law, R=sc.R),
+        limits=replace(cfg.limits, max_speed_m_s=airframe.max_speed, max_accel_m_s2=airframe.max_accel),
+    )
+    report = asyncio.run(fly_app(sc, cfg, "px4", lockstep=True)).report
+    d = report["distance_m"]
+    return RunResult(
+        spec=spec,
+        scenario=sc.name,
+        in_view_fraction=float(report["in_view_fraction"]),
+        lost_events=int(report["lost_events"]),
+        distance_error_rms_m=float(d["rms_error"]),
+        distance_error_max_m=max(float(d["max"]) - sc.R, sc.R - float(d["min"])),
+        e2_max_abs_deg=math.degrees(float(report["pointing_error_rad"]["max_abs"])),
+        lateral_accel_max_m_s2=float(report["vehicle"]["max_lateral_accel"]),
+        control_effort_rms_m_s2=math.nan,
+        hold_fraction=math.nan,
+    )
+
+
 def _lost_events(view: Sequence[bool], min_steps: float) -> int:
     """Out-of-view runs longer than min_steps."""
     events, run = 0, 0
@@ -384,10 +426,11 @@ def make_specs(
     seeds: int,
     airframes: Iterable[float] = AIRFRAMES_M_S2,
     source: str = "estimator",
+    plant: str = "models",
 ) -> list[RunSpec]:
     """Every (scenario, law, airframe, seed), sorted."""
     return sorted(
-        RunSpec(str(p), name, float(a), s, source)
+        RunSpec(str(p), name, float(a), s, source, plant)
         for p in scenario_paths
         for name in laws
         for a in airframes

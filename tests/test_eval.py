@@ -177,3 +177,11 @@ def test_eval_command_refuses_bad_arguments_in_one_line(
     assert cli.main(["eval", *args, "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("companion: error: " + message) and "\n" not in err
+
+
+def test_a_run_flies_over_mavlink_on_the_lockstep_plant(short_suite: Path) -> None:
+    """--plant mavlink: the app and sim_bridge's Plant over UDP (free ports), measured by the plant."""
+    spec = RunSpec(str(short_suite / "short-straight.toml"), "px4-follow", 5.0, 0, "estimator", "mavlink")
+    r = evaluation.fly(spec)
+    assert r.in_view_fraction > 0.9 and r.lost_events == 0  # the app engages about 1 s in
+    assert r.distance_error_rms_m < 3.0 and math.isnan(r.control_effort_rms_m_s2)
