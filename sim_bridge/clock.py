@@ -17,10 +17,6 @@ import asyncio
 import time
 
 RECENT_STATES = 100  # states whose answer can still be timed (2 s at 50 Hz)
-# A plant behind its schedule still yields this long per step: asyncio reads one datagram per
-# socket per loop pass, so an in-process client (tests, `companion demo`) would otherwise see its
-# socket overflow while the plant catches up. It caps a catch-up at about 2000 steps/s.
-MIN_YIELD_S = 0.0005
 
 
 class PlantClock:
@@ -68,10 +64,19 @@ class PlantClock:
         return time.monotonic() - self.wall_start_s
 
     # --- speed-up pacing -----------------------------------------------------------------
-    async def pace(self) -> None:
-        """Wait for the wall time of the next step, and never less than MIN_YIELD_S."""
+    async def pace(self, passes: int = 1) -> None:
+        """Wait for the wall time of the next step; behind schedule, give the loop ``passes`` turns.
+
+        asyncio reads one datagram per socket per loop pass, so a plant catching up must leave a
+        pass per datagram it sent, or an in-process client (tests, `companion demo`) overflows.
+        """
         due = self.wall_start_s + (self.step_index + 1) * self.dt_s / self.speedup
-        await asyncio.sleep(max(MIN_YIELD_S, due - time.monotonic()))
+        wait_s = due - time.monotonic()
+        if wait_s > 0.0:
+            await asyncio.sleep(wait_s)
+            return
+        for _ in range(max(1, passes)):
+            await asyncio.sleep(0)
 
     # --- lockstep ------------------------------------------------------------------------
     def state_sent(self, time_boot_ms: int) -> None:

@@ -224,6 +224,7 @@ class Plant:
         self._queued: list[tuple[object, bytes]] = []
         self._waiters: list[tuple[Callable[[Plant], bool], asyncio.Future[None]]] = []
         self._wall_elapsed_s = 0.0
+        self._datagrams_this_step = 0
 
     # --- public API ----------------------------------------------------------------------
     async def start(self, trace_path: str | Path | None = None) -> None:
@@ -263,7 +264,8 @@ class Plant:
             elif self.config.lockstep:
                 await asyncio.sleep(0)
             else:
-                await clock.pace()
+                await clock.pace(self._datagrams_this_step)
+            self._datagrams_this_step = 0
             self._step()
         self._wall_elapsed_s = clock.wall_elapsed_s()
         if self._trace is not None:
@@ -416,8 +418,9 @@ class Plant:
         return mav
 
     def _send(self, compid: int, msg: Any) -> None:
-        if self._frozen or self.clock.t_s < self._link_down_until_s:
+        if self._frozen or self._link_down():
             return
+        self._datagrams_this_step += 1
         buf = msg.pack(self._mavs[compid])
         for link in self._udp:
             link.send(buf)
