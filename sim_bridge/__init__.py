@@ -30,6 +30,7 @@ Async API (all names exported here)::
                          #   in_<MSGTYPE>, dropped_link_down, event_<kind>, ...
     plant.refused        # Counter of refused setpoints by reason: frame, mode, nonfinite, absurd, type_mask
     plant.autopilot      # the flavour: .mode, .armed, .mode_history, .in_offboard
+    plant.done           # asyncio.Event, set when the timeline has reached duration_s
     await plant.wait_until(lambda p: p.autopilot.mode == "OFFBOARD", timeout_s=5.0)
 
 Defaults when listen/out are None: PX4 binds udp:0.0.0.0:14580 and sends to 127.0.0.1:14540

@@ -822,7 +822,7 @@ class Plant:
                 )
                 result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
         elif comp in (COMPID_CAMERA, COMPID_GIMBAL):
-            result = mavlink.MAV_RESULT_UNSUPPORTED
+            pass  # the camera and the gimbal take no other command: UNSUPPORTED
         elif cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             result = ap.arm_disarm(p[0] > 0.5, p[1] == FORCE_DISARM_MAGIC)
         elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
