@@ -89,7 +89,6 @@ _CAPABILITIES = (
     | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
 )
-_SW_VERSION = {"px4": (1 << 24) | (14 << 16) | 255, "ardupilot": (4 << 24) | (5 << 16) | (7 << 8) | 255}
 
 
 @dataclass(frozen=True, slots=True)
@@ -608,7 +607,7 @@ class Plant:
                 (
                     COMPID_AUTOPILOT,
                     mav.autopilot_version_encode(
-                        _CAPABILITIES, _SW_VERSION[ap.name], 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1
+                        _CAPABILITIES, ap.flight_sw_version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1
                     ),
                 )
             ]
@@ -778,8 +777,8 @@ class Plant:
         elif mtype == "SET_MODE":
             mode = self.autopilot.mode_from_custom(msg.base_mode, msg.custom_mode, 0)
             result = self.autopilot.request_mode(mode, t)
-            if self.autopilot.name == "ardupilot":
-                self._ack(11, result, msg, COMPID_AUTOPILOT)  # ArduPilot acks SET_MODE by its msg id
+            if self.autopilot.acks_set_mode:
+                self._ack(mavlink.MAVLINK_MSG_ID_SET_MODE, result, msg, COMPID_AUTOPILOT)
         elif mtype == "GIMBAL_MANAGER_SET_PITCHYAW":
             if msg.target_component in (0, COMPID_AUTOPILOT, COMPID_GIMBAL):
                 self.gimbal.command(msg.pitch, msg.yaw, msg.pitch_rate, msg.yaw_rate, msg.flags)

@@ -24,7 +24,6 @@ MODES: dict[str, int] = {
     "BRAKE": 17,
 }
 GUID_TIMEOUT_S = 3.0
-SET_MODE_MSG_ID = 11  # ArduPilot acks SET_MODE with this as the command
 ARMABLE_MODES = ("STABILIZE", "ALT_HOLD", "GUIDED", "LOITER", "POSHOLD")
 _POSITION_MODES = ("GUIDED", "LOITER", "RTL", "POSHOLD", "BRAKE")
 
@@ -41,6 +40,8 @@ class ArduCopter(Autopilot):
     landed_mode = "STABILIZE"
     land_mode = "LAND"
     arm_failed_result = mavlink.MAV_RESULT_FAILED
+    flight_sw_version = (4 << 24) | (5 << 16) | (7 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL  # 4.5.7
+    acks_set_mode = True  # GCS_Common.cpp: COMMAND_ACK with command = MAVLINK_MSG_ID_SET_MODE
     armed_text = "Arming motors"
     disarmed_text = "Disarming motors"
     land_speed_m_s = 0.5  # LAND_SPEED 50 cm/s

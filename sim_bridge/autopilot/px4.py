@@ -59,6 +59,7 @@ class Px4(Autopilot):
     landed_mode = "AUTO.LOITER"
     land_mode = "AUTO.LAND"
     arm_failed_result = mavlink.MAV_RESULT_DENIED
+    flight_sw_version = (1 << 24) | (14 << 16) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL  # 1.14.0
     armed_text = "Armed by external command"
     disarmed_text = "Disarmed by external command"
     behaviours = {  # noqa: RUF012 (class constant)
