@@ -6,7 +6,7 @@
 #   2. make a local Debian base with python3 by mmdebstrap and `podman import` it
 #      (cached: skipped when the image exists; DOCKER_TEST_REBUILD_BASE=1 forces it);
 #   3. build the Dockerfile on that base (--build-arg BASE_IMAGE=...), host network for pip;
-#   4. check the image's configuration (non-root user, ENTRYPOINT, default CMD);
+#   4. check the image's configuration (non-root user, ENTRYPOINT, default CMD and its config);
 #   5. run the demo inside the container; check its exit code and its JSON report's numbers.
 # Each step prints its wall-clock time.
 set -euo pipefail
@@ -108,6 +108,10 @@ PY
 uid=$(podman run --rm --entrypoint id "$IMAGE" -u)
 [[ $uid != 0 ]] || fail "the container runs as uid 0"
 podman run --rm "$IMAGE" --help >/dev/null || fail "companion --help failed in the container"
+# The default CMD's config must load inside the image (a bad one would exit 2 at start).
+podman run --rm --network none --entrypoint /opt/venv/bin/python "$IMAGE" -c \
+    "from companion.config import load_config; load_config('/etc/companion/px4-sitl.toml')" ||
+    fail "the default CMD's config does not load in the container"
 done_step
 
 step "demo inside the container"
