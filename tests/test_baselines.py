@@ -188,20 +188,22 @@ def test_paper_plus_is_the_paper_law_on_a_straight_road() -> None:
         assert (a.vx, a.vy, a.yaw_rate) == (b.vx, b.vy, b.yaw_rate)
 
 
-def test_relieved_distance_is_the_widest_flyable_circle() -> None:
+def test_relieved_distance_is_the_widest_flyable_circle_for_turns_tighter_than_R() -> None:
     R, R_min, a = 10.0, 4.0, 2.0
     assert pp.relieved_distance(5.0, 0.0, R, R_min, a) == R
     assert pp.relieved_distance(5.0, 0.05, R, R_min, a) == R  # gentle turn: nothing to relieve
-    r_eff = pp.relieved_distance(2.0, 0.5, R, R_min, a)
-    assert R_min < r_eff < R
+    assert pp.relieved_distance(6.0, 0.42, R, R_min, a) == R  # R_t = 14 m > R: trail on its path
+    r_eff = pp.relieved_distance(2.0, 0.5, R, R_min, a)  # R_t = 4 m
+    assert 4.0 < r_eff < R
     assert 0.5**2 * math.hypot(2.0 / 0.5, r_eff) == pytest.approx(a)
-    assert pp.relieved_distance(5.0, 1.0, R, R_min, a) == R_min  # even R_t's circle is too tight
+    assert pp.relieved_distance(5.0, 1.0, R, R_min, a) == 5.0  # too tight even there: down to R_t
+    assert pp.relieved_distance(2.0, 1.0, R, R_min, a) == R_min  # R_t = 2 m < R_min
 
 
 def test_paper_plus_lowers_its_distance_demand_at_a_bounded_rate() -> None:
     ctrl = pp.PaperPlus(law.LawParams(), limits.LimitParams(max_accel_m_s2=2.0))
-    own, tight = OwnMotion(0.0, 0.0, 0.0), law.TargetState(10.0, 0.0, math.pi / 2, 5.0, math.radians(45.0))
+    own, tight = OwnMotion(0.0, 0.0, 0.0), law.TargetState(10.0, 0.0, math.pi / 2, 5.0, math.radians(60.0))
     values = [ctrl.step(own, tight, DT).diagnostics["R_eff"] for _ in range(200)]
     steps = [a - b for a, b in itertools.pairwise(values)]
     assert max(steps) <= pp.PaperPlusParams().R_rate_m_s * DT + 1e-12
-    assert values[-1] == pytest.approx(pp.PaperPlusParams().R_min_fraction * 10.0)
+    assert values[-1] == pytest.approx(5.0 / math.radians(60.0))  # R_t: the car's own circle

@@ -1,17 +1,21 @@
 """paper-plus: the paper's law with relief for the acceleration the airframe can deliver. Pure.
 
-The law (eqs. 12-16) keeps d >= R and lets d grow by up to R_max in a turn. Holding a
-distance R from a car that turns at omega_t with speed v_t means circling the car's turn
-centre at rho = sqrt(R_t^2 + R^2) (R_t = v_t / omega_t), which costs a centripetal
-acceleration omega_t^2 * rho. When that exceeds what the airframe delivers (a margin
-times LimitParams.max_accel_m_s2), the vehicle falls outside the turn and behind, and
-the law's f1 pushes it further out. paper-plus lowers the distance demand instead, to the
-largest R_eff whose circle is flyable: omega_t^2 sqrt(R_t^2 + R_eff^2) = margin * a_max,
-bounded below by R_min; R_max shrinks in proportion (R_max * R_eff / R). R_eff moves at a
-bounded rate so that a noisy turn-rate estimate does not jerk the distance demand.
+The law (eqs. 12-16) keeps d >= R and lets d grow by up to R_max in a turn. A car turning
+at omega_t with speed v_t drives a circle of radius R_t = v_t / |omega_t|. When R_t >= R the
+vehicle can trail the car on (nearly) its own circle. When the car turns tighter than R, it
+cannot: holding R behind the car means circling the turn centre at rho = sqrt(R_t^2 + R^2),
+at a centripetal acceleration omega_t^2 * rho. When that exceeds what the airframe delivers
+(a margin times LimitParams.max_accel_m_s2), the vehicle falls outside the turn and behind,
+and the law's f1 pushes it further out until the camera loses the car. paper-plus lowers the
+distance demand instead, to the largest R_eff whose circle is flyable,
+omega_t^2 sqrt(R_t^2 + R_eff^2) = margin * a_max, but not below R_t (from there the car's own
+circle is the cheapest one to fly) nor R_min; R_max shrinks in proportion (R_max * R_eff / R).
+R_eff moves at a bounded rate so that a noisy turn-rate estimate does not jerk the demand.
 
-On a straight road omega_t = 0, R_eff = R and the law is exactly the paper's; the law
-module itself is untouched (companion.law.compute runs with R_eff in place of R).
+On a straight road, and in any turn wider than R, R_eff = R and the law is exactly the
+paper's; the law module itself is untouched (companion.law.compute runs with R_eff for R).
+The rule was chosen on the suite (docs/evaluation.md): relieving wide turns too (R_t > R)
+lost the target in the figure-eight, where trailing on the car's path was flyable.
 """
 
 from __future__ import annotations
@@ -37,15 +41,19 @@ class PaperPlusParams:
 
 
 def relieved_distance(v_t: float, omega_t: float, R: float, R_min: float, a_avail: float) -> float:
-    """The largest R_eff in [R_min, R] with omega_t^2 sqrt(R_t^2 + R_eff^2) <= a_avail, m."""
-    w2 = omega_t * omega_t
-    if w2 == 0.0:
+    """The distance demand R_eff, m: R unless the car turns tighter than R (R_t < R) and the
+    circle R behind it needs more than a_avail; then the largest R_eff in [max(R_t, R_min), R]
+    with omega_t^2 sqrt(R_t^2 + R_eff^2) <= a_avail."""
+    if omega_t == 0.0:
         return R
-    rho_max = a_avail / w2  # the widest flyable circle around the turn centre
     r_t = abs(v_t) / abs(omega_t)
-    if rho_max * rho_max <= r_t * r_t:
-        return R_min
-    return min(max(math.sqrt(rho_max * rho_max - r_t * r_t), R_min), R)
+    if r_t >= R:
+        return R
+    rho_max = a_avail / (omega_t * omega_t)  # the widest flyable circle around the turn centre
+    floor = min(max(r_t, R_min), R)
+    if rho_max <= r_t:
+        return floor
+    return min(max(math.sqrt(rho_max * rho_max - r_t * r_t), floor), R)
 
 
 class PaperPlus:
