@@ -383,7 +383,9 @@ class Plant:
         start = time.monotonic()
         while not clock.answered_once and time.monotonic() - start < clock.start_timeout_s:
             # No client yet: show it the same step again until it answers.
+            self.counters["lockstep_resends"] += 1
             self._emit_streams(("HEARTBEAT", "ATTITUDE", STATE_MESSAGE))
+            self._check_waiters()
             if await clock.wait_answer(clock.answer_timeout_s):
                 return
         clock.timeouts += 1

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import asyncio
 import dataclasses
 import math
 from typing import Any
 
-from test_plant_client import SCENARIO, MavClient, mavlink
+from test_plant_client import SCENARIO, MavClient, free_udp_port, mavlink
 
 from sim_bridge import Plant, PlantConfig, load_scenario
 
@@ -57,25 +58,32 @@ class ChaseClient:
             )
 
 
-async def lockstep_run(seed: int) -> dict[str, Any]:
+async def lockstep_run(seed: int, late_client: bool = False) -> dict[str, Any]:
     scenario = dataclasses.replace(load_scenario(SCENARIO), seed=seed, duration_s=12.0, settle_s=3.0)
-    client = await MavClient.udp()
-    ChaseClient(client)
+    port = free_udp_port()
     cfg = PlantConfig(
         autopilot="px4",
         listen="udp:127.0.0.1:0",
-        out=(f"127.0.0.1:{client.port}",),
+        out=(f"127.0.0.1:{port}",),
         lockstep=True,
-        answer_timeout_s=2.0,  # generous: a timeout would make the run depend on the machine
+        answer_timeout_s=2.0 if not late_client else 0.3,  # a timeout would depend on the machine
         start_airborne=True,
     )
     plant = Plant(scenario, cfg)
     await plant.start()
+    run = asyncio.create_task(plant.run_until_done())
+    client = None
     try:
-        return await plant.run_until_done()
+        if late_client:
+            await plant.wait_until(lambda p: p.counters["lockstep_resends"] >= 2, 10)
+        client = await MavClient.udp(port)
+        ChaseClient(client)
+        return await run
     finally:
+        run.cancel()
         await plant.stop()
-        client.close()
+        if client is not None:
+            client.close()
 
 
 def reproducible(report: dict[str, Any]) -> dict[str, Any]:
@@ -94,3 +102,9 @@ async def test_two_lockstep_runs_with_the_same_seed_give_identical_reports() -> 
     assert reproducible(c)["distance_m"] != reproducible(a)["distance_m"]
     lat = a["wall"]["latency_ms"]
     assert lat["n"] == 600 and 0.0 < lat["p50"] <= lat["p99"] and math.isfinite(lat["p99"])
+
+
+async def test_a_client_that_starts_late_sees_the_same_run() -> None:
+    late = await lockstep_run(seed=1, late_client=True)
+    assert late["link"]["lockstep_resends"] >= 2 and late["wall"]["lockstep_timeouts"] == 0
+    assert reproducible(late) == reproducible(await lockstep_run(seed=1))
