@@ -19,6 +19,12 @@ import time
 RECENT_STATES = 100  # states whose answer can still be timed (2 s at 50 Hz)
 
 
+async def give_passes(passes: int) -> None:
+    """Let the event loop run ``passes`` times (at least once) without waiting."""
+    for _ in range(max(1, passes)):
+        await asyncio.sleep(0)
+
+
 class PlantClock:
     """Plant time and the wall-clock pacing of steps."""
 
@@ -26,7 +32,6 @@ class PlantClock:
         self,
         dt_s: float,
         speedup: float = 1.0,
-        lockstep: bool = False,
         answer_timeout_s: float = 0.05,
         start_timeout_s: float = 30.0,
     ) -> None:
@@ -34,7 +39,6 @@ class PlantClock:
             raise ValueError("dt_s and speedup must be positive")
         self.dt_s = dt_s
         self.speedup = speedup
-        self.lockstep = lockstep
         self.answer_timeout_s = answer_timeout_s
         self.start_timeout_s = start_timeout_s
         self.step_index = 0
@@ -74,9 +78,8 @@ class PlantClock:
         wait_s = due - time.monotonic()
         if wait_s > 0.0:
             await asyncio.sleep(wait_s)
-            return
-        for _ in range(max(1, passes)):
-            await asyncio.sleep(0)
+        else:
+            await give_passes(passes)
 
     # --- lockstep ------------------------------------------------------------------------
     def state_sent(self, time_boot_ms: int) -> None:

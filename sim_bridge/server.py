@@ -35,7 +35,7 @@ import pymap3d
 from sim_bridge.autopilot import FLAVOURS, Autopilot, Behaviour, SetpointIn
 from sim_bridge.autopilot.base import FORCE_DISARM_MAGIC, mavlink
 from sim_bridge.camera import CameraModel, Detection, in_view
-from sim_bridge.clock import PlantClock
+from sim_bridge.clock import PlantClock, give_passes
 from sim_bridge.gimbal import Gimbal, body_to_ned, camera_to_ned, quaternion
 from sim_bridge.report import GroundTruth, Sample, TraceWriter, write_report
 from sim_bridge.scenario import Scenario
@@ -191,9 +191,7 @@ class Plant:
         self.target = scenario.make_target()
         self.rng = np.random.default_rng(scenario.seed)
         self.camera = CameraModel(cam, self.rng)
-        self.clock = PlantClock(
-            cfg.dt_s, cfg.speedup, cfg.lockstep, cfg.answer_timeout_s, cfg.start_timeout_s
-        )
+        self.clock = PlantClock(cfg.dt_s, cfg.speedup, cfg.answer_timeout_s, cfg.start_timeout_s)
         self.counters: Counter[str] = Counter()
         self.refused: Counter[str] = Counter()
         self.ground_truth = GroundTruth(scenario.name, cfg.autopilot, scenario.R, scenario.settle_s)
@@ -261,7 +259,9 @@ class Plant:
             if self.config.lockstep and sent_state and t >= self._burst_until_s:
                 await self._await_answer()
             elif self.config.lockstep:
-                await asyncio.sleep(0)
+                await give_passes(
+                    self._datagrams_this_step
+                )  # a burst or a silent link: no answer to wait for
             else:
                 await clock.pace(self._datagrams_this_step)
             self._datagrams_this_step = 0
