@@ -192,3 +192,25 @@ async def test_link_drop_silences_the_plant_and_plant_freeze_delivers_a_burst() 
     # ... then the missed steps come as a burst, in far less than their 1 s share of the wall.
     burst = [t for ms, t in arrival.items() if 4000 <= ms <= 6000]
     assert len(burst) > 80 and max(burst) - min(burst) < 0.5
+
+
+async def test_a_set_mode_from_another_gcs_is_obeyed_by_px4() -> None:
+    plant, app = await airborne_px4()
+    run = asyncio.create_task(plant.run_until_done())
+    assert plant.bound_port is not None
+    gcs = await MavClient.udp(remote=("127.0.0.1", plant.bound_port), sysid=255, compid=190)
+    try:
+        gcs.send(gcs.mav.heartbeat_encode(6, 8, 0, 0, 4))
+        await gcs.wait_for(of("HEARTBEAT", 1))
+        gcs.send(gcs.mav.set_mode_encode(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0x30000))  # POSCTL
+        hb = await app.wait_for(lambda m: of("HEARTBEAT", 1)(m) and m.custom_mode == 0x30000, 10)
+        assert hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED and plant.autopilot.mode == "POSCTL"
+        gcs.send(gcs.mav.set_mode_encode(1, 0, 0x30000))  # no custom-mode flag: not a PX4 mode
+        gcs.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4, 3)  # AUTO.LOITER by command
+        assert await gcs.ack(mavlink.MAV_CMD_DO_SET_MODE) == mavlink.MAV_RESULT_ACCEPTED
+        assert plant.autopilot.mode_history == ["AUTO.LOITER", "POSCTL", "AUTO.LOITER"]
+    finally:
+        run.cancel()
+        app.close()
+        gcs.close()
+        await plant.stop()
