@@ -266,3 +266,21 @@ async def test_garbage_bytes_and_corrupt_packets_are_counted_and_dropped_and_the
         run.cancel()
         await plant.stop()
         client.close()
+
+
+async def test_px4_flavour_autopilot_sends_only_messages_the_real_px4_offboard_link_sends() -> None:
+    client = await MavClient.udp()
+    plant = await px4_plant(client.port, speedup=10.0, duration_s=3.0)
+    try:
+        await plant.run_until_done()
+        await client.wait_for(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.time_boot_ms == 3000)
+    finally:
+        await plant.stop()
+        client.close()
+    ours = {m.get_type() for m in client.log if m.get_srcComponent() == 1}
+    log = mavutil.mavlink_connection(str(TLOG_PX4))
+    real = set()
+    while (m := log.recv_match()) is not None:
+        if m.get_srcComponent() == 1:
+            real.add(m.get_type())
+    assert len(ours) >= 8 and ours <= real, ours - real
