@@ -37,28 +37,39 @@ RESULTS = Path(__file__).with_name("estimator_results.json")
 SEEDS = range(20)
 NEES_RUNS = 50
 TIMING_RUNS = 10
+TIMING_PASSES = 3
 
 
 def update_cost_us(model: str) -> dict[str, float]:
-    """Per-call cost of update() and estimate() over the sudden-turn track, microseconds."""
+    """Per-call cost of update() and estimate() over the sudden-turn track, microseconds.
+
+    Best of TIMING_PASSES passes for each statistic: the machine is shared, and interference
+    only ever adds time.
+    """
     truth = truth_of("sudden_turn")
-    per_update, per_estimate = [], []
-    for seed in range(TIMING_RUNS):
-        est = TargetEstimator(EstimatorParams(model=model))
-        for d in detections(truth, seed):
-            t0 = time.perf_counter_ns()
-            est.update(d.measurement)
-            t1 = time.perf_counter_ns()
-            est.estimate(d.measurement.t_s + 0.1)
-            t2 = time.perf_counter_ns()
-            per_update.append((t1 - t0) / 1e3)
-            per_estimate.append((t2 - t1) / 1e3)
-    per_update.sort()
-    return {
-        "update_median_us": statistics.median(per_update),
-        "update_p95_us": per_update[int(0.95 * len(per_update))],
-        "estimate_median_us": statistics.median(per_estimate),
-    }
+    tracks = [detections(truth, seed) for seed in range(TIMING_RUNS)]
+    stats: list[dict[str, float]] = []
+    for _ in range(TIMING_PASSES):
+        per_update, per_estimate = [], []
+        for dets in tracks:
+            est = TargetEstimator(EstimatorParams(model=model))
+            for d in dets:
+                t0 = time.perf_counter_ns()
+                est.update(d.measurement)
+                t1 = time.perf_counter_ns()
+                est.estimate(d.measurement.t_s + 0.1)
+                t2 = time.perf_counter_ns()
+                per_update.append((t1 - t0) / 1e3)
+                per_estimate.append((t2 - t1) / 1e3)
+        per_update.sort()
+        stats.append(
+            {
+                "update_median_us": statistics.median(per_update),
+                "update_p95_us": per_update[int(0.95 * len(per_update))],
+                "estimate_median_us": statistics.median(per_estimate),
+            }
+        )
+    return {key: min(s[key] for s in stats) for key in stats[0]}
 
 
 def accuracy_table(model: str) -> dict[str, dict[str, dict[str, float]]]:

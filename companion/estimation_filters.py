@@ -59,6 +59,7 @@ class ModelNoise:
     mode_stay_probability: float  # IMM Markov chain diagonal, per update
     ctrv_switch_heading_sigma_rad: float  # CTRV leaves its CV start-up once psi is this good
     ctrv_switch_speed_m_s: float
+    init_yaw_rate_sigma_rad_s: float  # turn-rate prior when CTRV leaves its start-up
 
 
 def measurement_matrix(with_velocity: bool) -> Matrix:
@@ -82,7 +83,11 @@ class _ClosedFormLikelihoodKF(KalmanFilter):
     def likelihood(self) -> float:
         y = np.asarray(self.y).ravel()
         d2 = float(y @ self.SI @ y)
-        _, logdet = np.linalg.slogdet(self.S)
+        S = self.S
+        if y.size == 2:  # the usual position-only case, without numpy's LAPACK call overhead
+            logdet = math.log(max(S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0], sys.float_info.min))
+        else:
+            logdet = float(np.linalg.slogdet(S)[1])
         value = math.exp(-0.5 * (d2 + logdet + y.size * _LOG_2PI))
         return max(value, sys.float_info.min)
 
@@ -256,9 +261,9 @@ class CtrvTrack:
         if xp[V] > n.ctrv_switch_speed_m_s and math.sqrt(Pp[PSI, PSI]) < (
             n.ctrv_switch_heading_sigma_rad
         ):
-            # the CV mode's omega is 0 by construction: give the turn rate its full range
+            # the CV mode's omega is 0 by construction: give the turn rate its prior back
             Pp[OMEGA, :] = Pp[:, OMEGA] = 0.0
-            Pp[OMEGA, OMEGA] = (n.max_yaw_rate_rad_s / 2.0) ** 2
+            Pp[OMEGA, OMEGA] = n.init_yaw_rate_sigma_rad_s**2
             self.ukf.x, self.ukf.P = xp, Pp
             self.startup = None
 

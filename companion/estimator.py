@@ -48,11 +48,12 @@ class EstimatorParams:
     min_speed_m_s: float = 0.5  # below this, course and turn rate are not observable, m/s
     heading_valid_sigma_rad: float = 0.15  # heading_valid needs its 1-sigma below this, rad
     init_speed_sigma_m_s: float = 8.0  # velocity prior of a new track, per axis, m/s
+    init_yaw_rate_sigma_rad_s: float = 0.2  # turn-rate prior of a new track, rad/s
     max_yaw_rate_rad_s: float = 1.5  # turn-rate bound of the ground target, rad/s
     cv_accel_psd_m2_s3: float = 0.01  # CV mode / CTRV along-track white acceleration, m^2/s^3
-    ct_accel_psd_m2_s3: float = 0.1  # CT modes' white acceleration, m^2/s^3
+    ct_accel_psd_m2_s3: float = 0.2  # CT modes' white acceleration, m^2/s^3
     # one CT mode per value: a steady turn and a turn onset, rad^2/s^3
-    ct_yaw_accel_psd_rad2_s3: tuple[float, ...] = (0.003, 0.1)
+    ct_yaw_accel_psd_rad2_s3: tuple[float, ...] = (0.003, 0.3)
     ctrv_yaw_accel_psd_rad2_s3: float = 0.05  # CTRV white yaw acceleration, rad^2/s^3
     cv_omega_sigma_rad_s: float = 0.01  # CV mode's omega spread (keeps P > 0), rad/s
     mode_stay_probability: float = 0.995  # IMM: probability a mode persists over one update
@@ -71,6 +72,7 @@ class EstimatorParams:
             "min_speed_m_s",
             "heading_valid_sigma_rad",
             "init_speed_sigma_m_s",
+            "init_yaw_rate_sigma_rad_s",
             "max_yaw_rate_rad_s",
             "cv_accel_psd_m2_s3",
             "ct_accel_psd_m2_s3",
@@ -114,6 +116,7 @@ class EstimatorParams:
             mode_stay_probability=self.mode_stay_probability,
             ctrv_switch_heading_sigma_rad=self.heading_valid_sigma_rad,
             ctrv_switch_speed_m_s=self.min_speed_m_s,
+            init_yaw_rate_sigma_rad_s=self.init_yaw_rate_sigma_rad_s,
         )
 
 
@@ -223,7 +226,7 @@ class TargetEstimator:
             P[2:4, 2:4] = R[2:4, 2:4]
         else:
             P[2, 2] = P[3, 3] = p.init_speed_sigma_m_s**2
-        P[OMEGA, OMEGA] = (p.max_yaw_rate_rad_s / 2.0) ** 2
+        P[OMEGA, OMEGA] = p.init_yaw_rate_sigma_rad_s**2
         bank: ImmTrack | CtrvTrack = (
             ImmTrack(self._noise) if p.model == "imm" else CtrvTrack(self._noise)
         )
@@ -234,7 +237,9 @@ class TargetEstimator:
         self._track = _Track(self._new_bank(z, R), t_s)
 
     def _pos_sigma_m(self, P: Matrix) -> float:
-        return math.sqrt(max(float(np.linalg.eigvalsh(P[:2, :2])[-1]), 0.0))
+        """1-sigma of the position's major axis: the larger eigenvalue of the 2x2 block."""
+        a, b, c = float(P[0, 0]), float(P[0, 1]), float(P[1, 1])
+        return math.sqrt(max(0.5 * (a + c) + math.hypot(0.5 * (a - c), b), 0.0))
 
     def _lost(self, track: _Track, t_s: float, P_cart: Matrix) -> bool:
         p = self.params

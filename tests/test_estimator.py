@@ -229,7 +229,7 @@ _finite = st.floats(-1e3, 1e3)
 _any = st.one_of(_finite, st.just(math.nan), st.just(math.inf), st.floats(-1e9, 1e9))
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=150, deadline=None)
 @given(
     model=st.sampled_from(MODELS),
     steps=st.lists(
@@ -256,4 +256,5 @@ def test_any_input_sequence_gives_known_results_and_finite_estimates(
             assert np.all(np.isfinite(out.cov))
             assert out.target.speed >= 0.0 and 0.0 <= out.quality <= 1.0
             assert np.allclose(out.cov, out.cov.T)
+            assert np.linalg.eigvalsh(out.cov).min() >= -1e-9 * max(1.0, float(np.abs(out.cov).max()))
     assert sum(est.counters[r] for r in RESULTS) == len(steps)

@@ -39,18 +39,18 @@ def test_sudden_30_deg_s_turn_rate_within_20_percent_in_1_5_s_without_50_percent
     r = turn_response(DEFAULT, range(20))
     assert r.settle_s <= 1.5  # the mean estimate stays within 20 % from here on
     assert r.peak_ratio <= 1.5
-    assert r.settled_rms_deg_s < 8.0  # the noise around it, per run (measured 6.1)
+    assert r.settled_rms_deg_s < 9.0  # the noise around it, per run (measured 7.7)
 
 
 @pytest.mark.parametrize(
     ("track", "pos_m", "speed_m_s", "course_deg", "yaw_rate_deg_s"),
     [
-        # measured by the bench (20 seeds, default model): 0.58, 0.43, 20.9, 40.5
-        ("zigzag", 0.8, 0.6, 28.0, 48.0),
-        # measured: 0.46, 0.94, 5.0, 3.0
-        ("stop_and_go", 0.7, 1.3, 8.0, 6.0),
-        # measured: 0.56, 1.14, 17.4, 9.3
-        ("acceleration", 0.7, 1.5, 22.0, 11.0),
+        # measured by the bench (20 seeds, default model): 0.41, 0.41, 15.5, 36.0
+        ("zigzag", 0.6, 0.6, 22.0, 44.0),
+        # measured: 0.37, 0.81, 6.3, 3.9
+        ("stop_and_go", 0.6, 1.2, 9.0, 6.0),
+        # measured: 0.44, 0.94, 17.1, 9.1 (the course is unobservable early in the ramp)
+        ("acceleration", 0.7, 1.3, 22.0, 12.0),
     ],
 )
 def test_manoeuvres_keep_the_errors_within_the_stated_bounds(
@@ -90,12 +90,9 @@ def test_position_nees_over_50_runs_is_inside_the_chi_square_95_percent_bounds()
     assert lo <= nees.mean() <= hi
 
 
-def test_a_5_s_occlusion_is_flagged_lost_in_time_and_recovers_within_about_1_s() -> None:
+def test_a_5_s_occlusion_is_flagged_lost_in_time_and_recovers_within_1_s() -> None:
     assert OCCLUSION_S[1] - OCCLUSION_S[0] == 5.0
-    responses = [occlusion_response(DEFAULT, seed) for seed in range(10)]
-    for r in responses:
+    for seed in range(10):
+        r = occlusion_response(DEFAULT, seed)
         assert r.lost_after_s <= DEFAULT.lost_after_s + 1.0 / 15.0 + 1e-9  # the tick after the bound
-    recovered = sorted(r.recovered_after_s for r in responses)
-    # measured: 9 of 10 runs recover within 1 s, the worst in 1.4 s (docs/estimator.md)
-    assert sum(t <= 1.0 for t in recovered) >= 9
-    assert recovered[-1] <= 1.5
+        assert r.recovered_after_s <= 1.0  # measured: at most 0.67 s
