@@ -44,6 +44,7 @@ SYSID = 1
 COMPID_AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
 COMPID_CAMERA = mavlink.MAV_COMP_ID_CAMERA  # 100
 COMPID_GIMBAL = mavlink.MAV_COMP_ID_GIMBAL  # 154
+MAX_UDP_PEERS = 16  # the most recent peers of a UDP socket that get the output
 TCP_MAX_BACKLOG_BYTES = 1 << 20  # a TCP client that stops reading loses output beyond this
 
 # Default stream intervals, s (HEARTBEAT from each component). A step is the fastest rate.
@@ -154,6 +155,8 @@ class _UdpLink(asyncio.DatagramProtocol):
     def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
         if addr not in self.peers and addr not in self.remotes:
             self.peers.append(addr)
+            if len(self.peers) > MAX_UDP_PEERS:
+                self.peers.pop(0)  # a port scan or stray senders must not make every send fan out
         self.plant._on_bytes(("udp", id(self), addr), data)
 
     def error_received(self, exc: Exception) -> None:
