@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -130,7 +131,12 @@ class CameraModel:
         self.queue.append(det)
 
     def _image(
-        self, vehicle: VehicleState, pose: GimbalPose, target: TargetTruth, false_hit: bool, at: dict
+        self,
+        vehicle: VehicleState,
+        pose: GimbalPose,
+        target: TargetTruth,
+        false_hit: bool,
+        at: dict[str, Any],
     ) -> Detection:
         cam = self.cam
         if false_hit:
@@ -143,7 +149,7 @@ class CameraModel:
             v = min(max(p[1] + dv / cam.height_px, 0.0), 1.0)
         return Detection(point_x=u, point_y=v, sigma=cam.noise_px, **at)
 
-    def _geo(self, target: TargetTruth, false_hit: bool, at: dict) -> Detection:
+    def _geo(self, target: TargetTruth, false_hit: bool, at: dict[str, Any]) -> Detection:
         cam = self.cam
         sig = cam.noise_m
         n = target.north + (self.rng.normal(0.0, sig) if sig > 0 else 0.0)
