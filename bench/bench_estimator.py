@@ -35,6 +35,7 @@ from companion.estimator import MODELS, EstimatorParams, TargetEstimator
 
 RESULTS = Path(__file__).with_name("estimator_results.json")
 SEEDS = range(20)
+TURN_SEEDS = range(40)
 NEES_RUNS = 50
 TIMING_RUNS = 10
 TIMING_PASSES = 3
@@ -96,8 +97,8 @@ def main() -> int:
         results[model] = {
             "cost": update_cost_us(model),
             "accuracy": accuracy_table(model),
-            "turn": asdict(turn_response(p, SEEDS)),
-            "turn_degraded": asdict(turn_response(p, SEEDS, DEGRADED)),
+            "turn": asdict(turn_response(p, TURN_SEEDS)),
+            "turn_degraded": asdict(turn_response(p, TURN_SEEDS, DEGRADED)),
             "nees_pos": {
                 "mean": float(nees.mean()),
                 "bounds_95": [float(nees_lo), float(nees_hi)],
@@ -126,8 +127,8 @@ def print_tables(r: dict) -> None:  # type: ignore[type-arg]
                 for m in MODELS
             )
             print(f"  {track:14s}{c:20s}{cells}")
-    print("\nsudden turn (30 deg/s), turn-rate response of the mean over seeds (clean / degraded)")
-    for key in ("settle_s", "peak_ratio", "first_within_s", "settled_rms_deg_s"):
+    print(f"\nsudden turn (30 deg/s), turn-rate response over {len(TURN_SEEDS)} runs (clean / degraded)")
+    for key in ("settle_s", "peak_ratio", "first_within_s", "within_by_1_5_s", "settled_rms_deg_s"):
         cells = "".join(
             f"{r[m]['turn'][key]:9.2f} /{r[m]['turn_degraded'][key]:6.2f}" for m in MODELS
         )

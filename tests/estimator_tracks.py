@@ -247,6 +247,7 @@ class TurnResponse:
     settle_s: float  # after this, the mean estimate stays within 20 % of the truth
     peak_ratio: float  # max of the mean estimate over the truth (1.5 = 50 % overshoot)
     first_within_s: float  # worst run: first time its own estimate is within 20 %
+    within_by_1_5_s: float  # fraction of runs whose own estimate is within 20 % by 1.5 s
     settled_rms_deg_s: float  # per-run RMS error from settle_band_after_s on
     settle_band_after_s: float = 1.5
 
@@ -271,6 +272,7 @@ def turn_response(params: EstimatorParams, seeds: range, deg: Degradation = Degr
         settle_s=settle,
         peak_ratio=float(mean[turning].max() / w),
         first_within_s=max(firsts),
+        within_by_1_5_s=sum(f <= 1.5 + 1e-9 for f in firsts) / len(firsts),
         settled_rms_deg_s=math.degrees(float(np.sqrt(np.mean((W[:, late] - w) ** 2)))),
     )
 

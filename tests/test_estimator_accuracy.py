@@ -36,9 +36,10 @@ def test_straight_5_m_s_speed_within_0_2_m_s_and_course_within_3_deg_rms_after_3
 
 
 def test_sudden_30_deg_s_turn_rate_within_20_percent_in_1_5_s_without_50_percent_overshoot() -> None:
-    r = turn_response(DEFAULT, range(20))
+    r = turn_response(DEFAULT, range(40))
     assert r.settle_s <= 1.5  # the mean estimate stays within 20 % from here on
     assert r.peak_ratio <= 1.5
+    assert r.within_by_1_5_s >= 0.9  # each run's own estimate (measured 36 of 40)
     assert r.settled_rms_deg_s < 9.0  # the noise around it, per run (measured 7.7)
 
 
