@@ -270,11 +270,12 @@ class TargetEstimator:
         bank = track.bank
         saved = bank.save()
         try:
-            bank.predict(t_s - track.t_s)
-            zp, S = bank.innovation(z.size == 4, R)
-            y = z - zp
-            d2 = float(y @ np.linalg.solve(S, y))
-        except (np.linalg.LinAlgError, ValueError):
+            with np.errstate(all="ignore"):  # a non-finite result is caught just below
+                bank.predict(t_s - track.t_s)
+                zp, S = bank.innovation(z.size == 4, R)
+                y = z - zp
+                d2 = float(y @ np.linalg.solve(S, y))
+        except (np.linalg.LinAlgError, ValueError, OverflowError):
             d2 = math.nan
         if not math.isfinite(d2):
             # the track went bad (a NaN or a non-PD covariance): start again from this detection
@@ -295,8 +296,9 @@ class TargetEstimator:
             bank.restore(saved)
             return "outlier"
         try:
-            bank.update(z, R)
-        except (np.linalg.LinAlgError, ValueError):
+            with np.errstate(all="ignore"):
+                bank.update(z, R)
+        except (np.linalg.LinAlgError, ValueError, OverflowError):
             self._non_finite_reset()
             self._start(z, R, t_s)
             return "reinitialised"
@@ -328,11 +330,12 @@ class TargetEstimator:
         bank = track.bank
         saved = bank.save()
         try:
-            if t_s > track.t_s:
-                bank.predict(t_s - track.t_s)
-            xp, Pp = bank.polar()
-            _, P_cart = bank.cartesian()
-            ok = _finite(xp, Pp) and _finite(np.zeros(1), P_cart)
+            with np.errstate(all="ignore"):  # a non-finite result is caught just below
+                if t_s > track.t_s:
+                    bank.predict(t_s - track.t_s)
+                xp, Pp = bank.polar()
+                _, P_cart = bank.cartesian()
+            ok = _finite(xp, Pp) and bool(np.all(np.isfinite(P_cart)))
             pos_sigma = self._pos_sigma_m(P_cart) if ok else math.nan
         except (np.linalg.LinAlgError, ValueError, OverflowError):
             ok, pos_sigma = False, math.nan
@@ -367,7 +370,7 @@ class TargetEstimator:
             t_s=t_s,
             target=target,
             cov=Pp,
-            quality=min(1.0, quality),
+            quality=quality,
             is_lost=is_lost,
             heading_valid=heading_valid,
             last_update_s=track.t_s,

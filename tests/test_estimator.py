@@ -173,6 +173,16 @@ def test_a_non_finite_prediction_resets_the_track_instead_of_returning_nan(model
 
 
 @pytest.mark.parametrize("model", MODELS)
+def test_a_non_finite_update_resets_and_restarts_on_the_detection(model: str) -> None:
+    est = _fed(model, until_s=3.0)
+    assert est.update(Measurement(1e120, 7.0, 8.0, COV)) == "reinitialised"
+    assert est.counters["resets"] == 1
+    e = est.estimate(1e120)
+    assert e is not None
+    assert (e.target.north, e.target.east) == pytest.approx((7.0, 8.0))
+
+
+@pytest.mark.parametrize("model", MODELS)
 def test_a_velocity_measurement_is_fused(model: str) -> None:
     est = TargetEstimator(EstimatorParams(model=model))
     cov_v = np.eye(2) * 0.1**2
