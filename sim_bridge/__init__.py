@@ -16,6 +16,7 @@ Async API (all names exported here)::
         lockstep=False, answer_timeout_s=0.05, start_timeout_s=30.0,
         start_airborne=True,             # armed at [vehicle].alt in AUTO.LOITER / LOITER
         duration_s=None,                 # None: the scenario's
+        signing_key=None,                # 32 bytes: MAVLink 2 signing (sim_bridge.signing)
     )
     plant = Plant(scenario, cfg)
     await plant.start(trace_path=None)   # binds; plant.bound_port (and plant.out_port for TCP)
@@ -27,6 +28,7 @@ Async API (all names exported here)::
     plant.truth          # report.Sample of the last step: t_s, mode, armed, offboard,
                          #   vehicle (VehicleState), target (TargetTruth), in_view, pan_rad, tilt_rad
     plant.counters       # Counter: bad_packets, bad_bytes, parse_exceptions, handler_errors,
+                         #   signature_rejected (signing on: unsigned, wrong key, replayed),
                          #   in_<MSGTYPE>, dropped_link_down, event_<kind>, ...
     plant.refused        # Counter of refused setpoints by reason: frame, mode, nonfinite, absurd, type_mask
     plant.autopilot      # the flavour: .mode, .armed, .mode_history, .in_offboard

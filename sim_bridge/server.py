@@ -39,6 +39,7 @@ from sim_bridge.clock import PlantClock, give_passes
 from sim_bridge.gimbal import Gimbal, body_to_ned, camera_to_ned, quaternion
 from sim_bridge.report import GroundTruth, Sample, TraceWriter, write_report
 from sim_bridge.scenario import Scenario
+from sim_bridge.signing import setup as setup_signing
 
 SYSID = 1
 COMPID_AUTOPILOT = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
@@ -111,6 +112,7 @@ class PlantConfig:
     start_airborne: bool = False  # at the scenario's [vehicle] alt, armed, in the hold mode
     duration_s: float | None = None  # None: the scenario's duration_s
     dt_s: float = 0.02  # physics step, s of plant time
+    signing_key: bytes | None = None  # MAVLink 2 signing: sign output, drop unsigned input
 
 
 def _parse_hostport(text: str, what: str) -> tuple[str, int]:
@@ -419,6 +421,8 @@ class Plant:
     def _codec(self, compid: int) -> Any:
         mav = mavlink.MAVLink(None, srcSystem=SYSID, srcComponent=compid)
         mav.robust_parsing = True
+        if self.config.signing_key is not None:
+            setup_signing(mav, self.config.signing_key)
         return mav
 
     def _send(self, compid: int, msg: Any) -> None:
@@ -736,6 +740,9 @@ class Plant:
             return
         for msg in msgs:
             mtype = msg.get_type()
+            if mtype == "BAD_DATA" and getattr(msg, "reason", "") == "Invalid signature":
+                self.counters["signature_rejected"] += 1  # unsigned, wrongly signed or replayed
+                continue
             if mtype == "BAD_DATA" or mtype.startswith("UNKNOWN_"):
                 self.counters["bad_packets"] += 1
                 self.counters["bad_bytes"] += len(getattr(msg, "data", b""))
