@@ -82,8 +82,14 @@ if [[ -f $host_ca ]]; then
     build_opts+=(-v "$(realpath "$host_ca"):/etc/ssl/certs/host-ca.crt:ro"
         -v "$PWD/$WORK/pip.conf:/etc/pip.conf:ro")
 fi
-podman build --network host "${build_opts[@]}" --build-arg "BASE_IMAGE=$BASE_IMAGE" \
+old_id=$(podman image inspect --format '{{.Id}}' "$IMAGE" 2>/dev/null || true)
+# --layers=false: no per-instruction cache images; each run would leave ~700 MB of them.
+podman build --layers=false --network host "${build_opts[@]}" --build-arg "BASE_IMAGE=$BASE_IMAGE" \
     -t "$IMAGE" -f Dockerfile .
+# The previous test image lost its tag to the new one: remove it (still in use: leave it).
+if [[ -n $old_id && $old_id != "$(podman image inspect --format '{{.Id}}' "$IMAGE")" ]]; then
+    podman rmi "$old_id" >/dev/null 2>&1 || true
+fi
 done_step
 
 step "image configuration"
