@@ -235,12 +235,23 @@ class MavsdkBackend:
         return True, ""
 
     async def set_mode(self, flavour: Flavour, kind: str) -> tuple[bool, str]:
+        """Refusals are retried (tracker.command_retries, command_timeout_s apart), as the
+        pymavlink backend does: PX4 refuses OFFBOARD until it has seen the stream."""
         await self._ready.wait()
         assert self._offboard is not None and self._action is not None
-        if flavour.name == "px4":
-            return await self._call(self._offboard.start() if kind == "offboard" else self._action.hold())
-        mode = flavour.OFFBOARD if kind == "offboard" else flavour.HOLD
-        return await self._command_long(MAV_CMD_DO_SET_MODE, mode.params)
+        tc = self.cfg.tracker
+        ok, reason = False, ""
+        for _ in range(tc.command_retries + 1):
+            if flavour.name == "px4":
+                call = self._offboard.start() if kind == "offboard" else self._action.hold()
+                ok, reason = await self._call(call)
+            else:
+                mode = flavour.OFFBOARD if kind == "offboard" else flavour.HOLD
+                ok, reason = await self._command_long(MAV_CMD_DO_SET_MODE, mode.params)
+            if ok:
+                break
+            await asyncio.sleep(tc.command_timeout_s)  # back off before the retry
+        return ok, reason
 
     async def arm(self) -> tuple[bool, str]:
         await self._ready.wait()
