@@ -23,7 +23,9 @@ the estimator's gate is what handles them, and it is not in this loop yet.
 The target source is the app's estimator (``companion.estimator.TargetEstimator``, default
 settings) fed with those detections, or, to separate the law from the filter, an "oracle"
 that at each detection knows the target's true course, speed and turn rate and its noisy
-position, and predicts between detections with the constant-turn model of eq. (4). The
+position, and predicts between detections with the constant-turn model of eq. (4);
+"estimator-ungated" is the estimator without the app's rule that a target whose heading is
+not yet valid is handed to the law as stopped (a diagnostic of that rule). The
 tracker's mode rule is the app's (companion.tracker, TrackerConfig defaults): the estimate
 is asked prediction_lead_s ahead; TRACK, then COAST on the prediction after
 detection_timeout_s, then HOLD (zero velocity, through the limits layer) once the track is
@@ -166,7 +168,7 @@ def in_view(
 
 # --- target sources -------------------------------------------------------------------------------
 
-SOURCES = ("estimator", "oracle")
+SOURCES = ("estimator", "estimator-ungated", "oracle")
 PLANTS = ("models", "mavlink")
 
 
@@ -261,7 +263,7 @@ def fly(spec: RunSpec, trace: Trace | None = None) -> RunResult:
     # Command limits as configured for this airframe: its speed and acceleration.
     limit_params = limits.LimitParams(max_speed_m_s=airframe.max_speed, max_accel_m_s2=airframe.max_accel)
     controller = baselines.make_controller(spec.law, law.LawParams(R=sc.R), limit_params)
-    source = EstimatorSource() if spec.source == "estimator" else OracleSource(EstimatorParams().lost_after_s)
+    source = OracleSource(EstimatorParams().lost_after_s) if spec.source == "oracle" else EstimatorSource()
     vehicle, target = sc.make_vehicle(), sc.make_target()
     cam = sc.camera
     rng = np.random.default_rng([sc.seed, spec.seed])
@@ -315,7 +317,7 @@ def fly(spec: RunSpec, trace: Trace | None = None) -> RunResult:
         cmd, bearing, distance = limits.ZERO, 0.0, math.inf
         if not holding:
             tgt = known.target
-            if not known.heading_valid:
+            if not known.heading_valid and spec.source != "estimator-ungated":
                 tgt = replace(tgt, speed=0.0, yaw_rate=0.0)  # no course to follow yet
             out = controller.step(OwnMotion(v.north, v.east, v.yaw, v.vn, v.ve), tgt, DT_S)
             cmd = limits.Command(out.vx, out.vy, out.yaw_rate)
