@@ -1,8 +1,8 @@
 """Cost of each law per control step, and of one evaluation run (the sweep's unit of work).
 
 Run: `.venv/bin/python bench/bench_eval.py`. Merges ``controller_us`` (median microseconds
-per ``Controller.step``, per law) and ``eval_run`` (seconds per run of the suite's
-tight-circle scenario at 3 m/s^2, per target source, and the simulated-to-wall time ratio)
+per ``Controller.step``, per law) and ``eval_run`` (seconds per run of the suite
+zig-zag scenario at 3 m/s^2 (tracked throughout), per target source, and the simulated-to-wall time ratio)
 into bench/results.json, and prints a table.
 """
 
@@ -21,7 +21,7 @@ from companion.evaluation import RunSpec, fly
 from sim_bridge.scenario import load_scenario
 
 RESULTS = Path(__file__).with_name("results.json")
-SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "suite" / "tight-circle.toml"
+SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "suite" / "zigzag.toml"
 BATCH = 1000
 REPEATS = 30
 
