@@ -1,8 +1,8 @@
 """Cost of each law per control step, and of one evaluation run (the sweep's unit of work).
 
 Run: `.venv/bin/python bench/bench_eval.py`. Merges ``controller_us`` (median microseconds
-per ``Controller.step``, per law) and ``eval_run`` (seconds per run of the suite
-zig-zag scenario at 3 m/s^2 (tracked throughout), per target source, and the simulated-to-wall time ratio)
+per ``Controller.step``, per law) and ``eval_run`` (seconds per run of the suite's zig-zag
+scenario at 3 m/s^2, tracked throughout, per target source, and the simulated-to-wall ratio)
 into bench/results.json, and prints a table.
 """
 
