@@ -35,6 +35,7 @@ class Bringup:
 
     height_m: float
     timeout_s: float = 120.0
+    readiness_wait_s: float = 60.0  # ArduPilot's EKF takes 16-42 s after boot
 
 
 class App:
@@ -171,11 +172,15 @@ class App:
         flavour = t.flavour
         assert flavour is not None  # set by the first heartbeat
         log.info("bring-up: waiting until %s can arm", flavour.name)
-        await self._wait_for(
-            "autopilot ready to arm",
-            lambda: flavour.arm_blocker(self.readiness) is None and self.home is not None,
-            b.timeout_s,
-        )
+        await self._wait_for("HOME_POSITION", lambda: self.home is not None, b.timeout_s)
+        try:
+            await self._wait_for(
+                "ready to arm", lambda: flavour.arm_blocker(self.readiness) is None, b.readiness_wait_s
+            )
+        except TimeoutError:
+            # Not every autopilot build reports it (PX4's SYS_STATUS pre-arm bit is recent):
+            # ask anyway; a refusal comes back with its reason and is retried.
+            log.warning("bring-up: %s; trying to arm anyway", flavour.arm_blocker(self.readiness))
         for attempt in range(t.cfg.tracker.command_retries + 1):
             if flavour.name == "ardupilot":
                 # GUIDED first (ArduCopter takes off only in GUIDED), confirmed in HEARTBEAT:

@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from companion import cmd_plot
-from companion.app import App
+from companion.app import App, Bringup
 from companion.cmd_run import add_common, make_app, setup_logging
 from companion.config import CameraConfig, Config, load_config
 from companion.errors import UsageError
@@ -146,6 +146,7 @@ async def fly(
     engage: bool = True,
     start_airborne: bool = True,
     plant_hook: Any = None,
+    bringup: Bringup | None = None,
 ) -> Flight:
     """Run the plant and the tracker together to the scenario's end; return the report.
 
@@ -160,7 +161,7 @@ async def fly(
         vehicle=replace(cfg.vehicle, connect=f"udpin://127.0.0.1:{app_port}", autopilot=autopilot),
         camera=calibrated_camera(cfg.camera, scenario),
     )
-    app = make_app(cfg, backend, detections, engage=engage, log_dir=log_dir, live=live)
+    app = make_app(cfg, backend, detections, engage=engage, log_dir=log_dir, bringup=bringup, live=live)
     app_task = asyncio.get_running_loop().create_task(app.run())
     started = asyncio.get_running_loop().create_task(app.started.wait())
     await asyncio.wait({app_task, started}, return_when=asyncio.FIRST_COMPLETED)
