@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/companion paper --case turn --out out/paper
+	$(BIN)/companion demo --out out/demo
 
 test: $(STAMP)
 	$(BIN)/ruff check .

@@ -116,9 +116,8 @@ class App:
                     self.backend.gimbal_point(a)
                 case tr.Notice():
                     self.telemetry.clear_line()
-                    level = logging.DEBUG if a.severity >= 7 else logging.INFO
-                    log.log(logging.WARNING if a.severity <= 4 else level, "%s", a.text)
-                    if a.severity < 7:
+                    log.log(logging.WARNING if a.severity <= 4 else logging.INFO, "%s", a.text)
+                    if a.severity < 7:  # the periodic summary (DEBUG) stays off the GCS
                         self.backend.statustext(a.text, a.severity)
                 case tr.RequestMode():
                     task = self._spawn(self._request_mode(a.kind))

@@ -5,6 +5,11 @@ engages (OFFBOARD / GUIDED) and tracks; at the scenario's end the plant's ground
 is printed and checked against the paper's bounds (LAW.md: d in [R, R + R_max] and
 |e2| <= theta_max after settle_s, the target in view), figures go to --out, and the exit code
 is 1 if a bound was violated.
+
+By default the plant runs in lockstep with the tracker (each 20 ms step waits for the setpoint
+that answers its state), so a run is deterministic and takes seconds; --speedup N runs the
+plant on the wall clock instead. Ports: the SITL defaults (app 14540, plant 14580) when free,
+else any free port; --port and --plant-port choose.
 """
 
 from __future__ import annotations
@@ -40,6 +45,7 @@ MIN_IN_VIEW_FRACTION = 0.99
 # needs a few frames to see a turn begin, and in that time the vehicle closes a few cm more
 # than it should (measured: 2-7 cm at the sudden turn's onset). 10 cm of slack, 1% of R.
 D_SLACK_M = 0.1
+MAVSDK_SPEEDUP = 2.0  # the MAVSDK path is wall-clocked; PX4's 1 s offboard timeout = 0.5 s wall
 SIM_POINTING_NOISE_DEG = 0.05  # the plant's angles are exact; keep the covariance well-conditioned
 
 
@@ -204,8 +210,12 @@ def _free_udp_port() -> int:
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config or PAPER_CONFIG)
     scenario = load_scenario(find_scenario(args.scenario))
-    if not (math.isfinite(args.speedup) and 0.1 <= args.speedup <= 1000.0):
+    if args.speedup is not None and not (math.isfinite(args.speedup) and 0.1 <= args.speedup <= 1000.0):
         raise UsageError(f"--speedup {args.speedup}: expected a number in [0.1, 1000]")
+    speedup = args.speedup
+    if speedup is None and args.backend == "mavsdk":
+        speedup = MAVSDK_SPEEDUP  # MAVSDK stamps setpoints itself: no lockstep
+    lockstep = speedup is None
     cfg = replace(cfg, law=replace(cfg.law, R=scenario.R))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -217,15 +227,15 @@ def run(args: argparse.Namespace) -> int:
     setup_logging(args.verbose)
     log.info(
         "demo: scenario %s (%.0f s), %s flavour, %s", scenario.name, scenario.duration_s,
-        args.autopilot, "lockstep" if args.lockstep else f"speed-up {args.speedup:g}x",
+        args.autopilot, "lockstep" if lockstep else f"speed-up {speedup:g}x",
     )  # fmt: skip
     flight = asyncio.run(
         fly(
             scenario,
             cfg,
             args.autopilot,
-            args.speedup,
-            args.lockstep,
+            speedup or 1.0,
+            lockstep,
             args.backend,
             app_port,
             plant_port,
@@ -254,8 +264,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="NAME|FILE",
                    help=f"scenario name or file (default {DEFAULT_SCENARIO})")  # fmt: skip
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
-    p.add_argument("--speedup", type=float, default=10.0, help="plant time / wall time (default 10)")
-    p.add_argument("--lockstep", action="store_true", help="plant steps on each setpoint instead")
+    p.add_argument("--speedup", type=float, metavar="N",
+                   help="run the plant at N x wall time (default: lockstep, as fast as the "
+                        "tracker answers; mavsdk backend: 2)")  # fmt: skip
     p.add_argument("--report", metavar="FILE", help="write the report here (default OUT/report.json)")
     p.add_argument("--out", default="out/demo", metavar="DIR", help="logs and figures (default out/demo)")
     p.add_argument("--port", type=int, help="the app's UDP port (default 14540 if free, else any)")
