@@ -113,6 +113,7 @@ class Autopilot(ABC):
         self.hold_target = (st.north, st.east, st.down)
         self.takeoff_down_m = st.down
         self.home_ne = (st.north, st.east)
+        self.refused_modes: set[str] = set()  # fault injection: requests for these are DENIED
 
     # --- flavour hooks -------------------------------------------------------------------
     @abstractmethod
@@ -206,6 +207,9 @@ class Autopilot(ABC):
         """A mode change from any GCS (SET_MODE or DO_SET_MODE); returns the MAV_RESULT."""
         if mode is None or mode not in self.behaviours:
             return mavlink.MAV_RESULT_UNSUPPORTED
+        if mode in self.refused_modes:
+            self.text(f"{mode} refused", mavlink.MAV_SEVERITY_WARNING)
+            return mavlink.MAV_RESULT_DENIED
         result = self.mode_entry_result(mode, t_s)
         if result == mavlink.MAV_RESULT_ACCEPTED:
             self.set_mode(mode)

@@ -1,0 +1,346 @@
+"""Faults the app survives, each flown against the plant over real UDP, most through a relay
+(sim_bridge.faults.FaultRelay) that stalls, duplicates, reorders or injects on the way.
+
+Also home of `fly_relayed`, the harness the other reliability tests (senders, soak) use.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import math
+import os
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+os.environ["MAVLINK20"] = "1"
+import pymap3d
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from companion.app import App
+from companion.cmd_demo import PAPER_CONFIG, calibrated_camera, paper_bounds, violations
+from companion.cmd_run import make_app
+from companion.config import Config, load_config
+from sim_bridge import Plant, PlantConfig, Scenario, load_scenario
+from sim_bridge.faults import FaultRelay
+
+ROOT = Path(__file__).resolve().parents[1]
+SUDDEN_TURN = ROOT / "scenarios" / "sudden-turn.toml"
+# PX4 leaves OFFBOARD after COM_OF_LOSS_T = 1 s without a setpoint; a quarter of that leaves a
+# loaded test machine room and still proves the stream never paused.
+MAX_SETPOINT_GAP_S = 0.25
+Hook = Callable[[Plant, App, FaultRelay], Awaitable[None]]
+
+
+@dataclass(slots=True)
+class Flight:
+    report: dict[str, Any]
+    app: App
+    plant: Plant
+    relay: FaultRelay
+    rc: int
+
+
+def paper_config() -> Config:
+    return load_config(PAPER_CONFIG)
+
+
+async def start_app(cfg: Config, scenario: Scenario, autopilot: str, log_dir: Path | None) -> tuple[App, Any]:
+    cfg = replace(
+        cfg,
+        vehicle=replace(cfg.vehicle, connect="udpin://127.0.0.1:0", autopilot=autopilot),
+        camera=calibrated_camera(cfg.camera, scenario),
+    )
+    app = make_app(cfg, "pymavlink", None, engage=True, log_dir=log_dir, live=False)
+    task = asyncio.get_running_loop().create_task(app.run())
+    await asyncio.wait_for(app.started.wait(), 10.0)
+    return app, task
+
+
+def app_port(app: App) -> int:
+    return app.backend.vehicle.transport.local_address[1]  # type: ignore[attr-defined]
+
+
+async def start_plant(
+    scenario: Scenario, relay: FaultRelay | None, autopilot: str, lockstep: bool, speedup: float, **kw: Any
+) -> Plant:
+    out = (f"127.0.0.1:{relay.plant_side_port}",) if relay is not None else ()
+    plant = Plant(
+        scenario,
+        PlantConfig(
+            autopilot=autopilot,
+            listen="udp:127.0.0.1:0",
+            out=out,
+            lockstep=lockstep,
+            speedup=speedup,
+            start_airborne=True,
+            **kw,
+        ),
+    )
+    await plant.start()
+    return plant
+
+
+async def fly_relayed(
+    scenario: Scenario,
+    cfg: Config | None = None,
+    hook: Hook | None = None,
+    autopilot: str = "px4",
+    lockstep: bool = True,
+    speedup: float = 10.0,
+    log_dir: Path | None = None,
+    seed: int = 0,
+    **plant_kw: Any,
+) -> Flight:
+    """The app and the plant with a FaultRelay between them, flown to the scenario's end;
+    hook(plant, app, relay) runs alongside (it injects the faults)."""
+    app, app_task = await start_app(cfg or paper_config(), scenario, autopilot, log_dir)
+    relay = FaultRelay(("127.0.0.1", 0), ("127.0.0.1", app_port(app)), seed)
+    await relay.start()
+    plant = await start_plant(scenario, relay, autopilot, lockstep, speedup, **plant_kw)
+    assert plant.bound_port is not None
+    relay.plant_addr = ("127.0.0.1", plant.bound_port)
+    hook_task = asyncio.get_running_loop().create_task(hook(plant, app, relay)) if hook else None
+    try:
+        report = await plant.run_until_done()
+        if hook_task is not None and hook_task.done():
+            hook_task.result()  # a failed hook fails the test
+    finally:
+        if hook_task is not None:
+            hook_task.cancel()
+        app.stop.set()
+        rc = await asyncio.wait_for(app_task, 10.0)
+        await plant.stop()
+        relay.close()
+    return Flight(report, app, plant, relay, rc)
+
+
+def autopilot_codec(compid: int = 1) -> Any:
+    """Packs as the vehicle's autopilot (sysid 1) or one of its components."""
+    return mavlink.MAVLink(None, srcSystem=1, srcComponent=compid)
+
+
+async def at_plant_time(plant: Plant, t_s: float) -> None:
+    await plant.wait_until(lambda p: p.clock.t_s >= t_s, timeout_s=60.0)
+
+
+def setpoint_gaps_s(tlog: Path) -> list[float]:
+    """Wall-clock gaps between the setpoints the app sent, from its .tlog (8-byte us stamps)."""
+    conn = mavutil.mavlink_connection(str(tlog))
+    stamps = []
+    while (m := conn.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
+        stamps.append(m._timestamp)
+    return [b - a for a, b in itertools.pairwise(stamps)]
+
+
+def short_turn(duration_s: float = 30.0, source: str = "image") -> Scenario:
+    """The paper's sudden turn (straight 20 s, then 30 deg/s), cut to duration_s."""
+    sc = load_scenario(SUDDEN_TURN)
+    return replace(sc, duration_s=duration_s, settle_s=10.0, camera=replace(sc.camera, source=source))
+
+
+# ---- link faults -------------------------------------------------------------------------
+
+
+async def test_stalled_link_1s_then_burst_keeps_the_stream_zeroes_it_and_tracks_again(tmp_path: Path) -> None:
+    cfg = paper_config()
+
+    async def stall(plant: Plant, app: App, relay: FaultRelay) -> None:
+        await at_plant_time(plant, 12.0)
+        relay.faults.hold = True
+        await asyncio.sleep(1.0)  # the stall is wall time: the app's watchdogs are wall clock
+        relay.release()
+
+    f = await fly_relayed(short_turn(), cfg, stall, log_dir=tmp_path)
+    t = f.app.tracker
+    assert f.relay.counters["burst_datagrams"] > 10
+    assert t.counters.watchdog_setpoints > 0.5 * cfg.tracker.setpoint_rate_hz * 0.5  # zeroed, not silent
+    assert max(setpoint_gaps_s(tmp_path / "mavlink.tlog")) < MAX_SETPOINT_GAP_S
+    assert ("TRACK", "LINK_LOST") not in t.transitions and t.mode.value == "TRACK"
+    assert violations(f.report, paper_bounds(cfg)) == []
+    assert f.rc == 0
+
+
+async def test_link_cut_shorter_than_link_timeout_zeroes_the_stream_and_tracks_again(tmp_path: Path) -> None:
+    cfg = paper_config()
+
+    async def cut(plant: Plant, app: App, relay: FaultRelay) -> None:
+        await at_plant_time(plant, 12.0)
+        relay.faults.cut = True
+        await asyncio.sleep(0.5 * cfg.tracker.link_timeout_s)
+        relay.faults.cut = False
+
+    f = await fly_relayed(short_turn(), cfg, cut, log_dir=tmp_path)
+    t = f.app.tracker
+    assert f.relay.counters["cut"] > 50
+    assert t.counters.watchdog_setpoints > 0.5 * cfg.tracker.setpoint_rate_hz * 0.5
+    assert "LINK_LOST" not in {b for _, b in t.transitions} and t.mode.value == "TRACK" and t.engaged
+    assert f.rc == 0
+
+
+async def test_link_cut_longer_than_link_timeout_stops_commanding_for_good(tmp_path: Path) -> None:
+    cfg = paper_config()
+    sent_at_loss: list[int] = []
+
+    async def cut(plant: Plant, app: App, relay: FaultRelay) -> None:
+        await at_plant_time(plant, 12.0)
+        relay.faults.cut = True
+        await asyncio.sleep(cfg.tracker.link_timeout_s + 0.5)
+        assert app.tracker.mode.value == "LINK_LOST"
+        sent_at_loss.append(app.tracker.counters.setpoints + app.tracker.counters.watchdog_setpoints)
+        relay.faults.cut = False
+
+    # Lockstep waits answer_timeout_s per unanswered step: short, so the silent part is quick.
+    f = await fly_relayed(short_turn(), cfg, cut, log_dir=tmp_path, answer_timeout_s=0.005)
+    t = f.app.tracker
+    assert t.mode.value == "LINK_LOST" and not t.engaged
+    # The link came back before the end: not one more setpoint, the autopilot's
+    # failsafe (PX4: offboard loss -> its hold mode) flies the vehicle.
+    assert t.counters.setpoints + t.counters.watchdog_setpoints == sent_at_loss[0]
+    assert f.plant.autopilot.mode != "OFFBOARD"
+    assert f.rc == 0
+
+
+async def test_plant_restart_with_a_new_boot_time_resets_the_filter_and_tracks_the_new_vehicle() -> None:
+    cfg = paper_config()
+    cfg = replace(cfg, tracker=replace(cfg.tracker, retake_control=True))
+    scenario = short_turn(20.0)
+    app, app_task = await start_app(cfg, scenario, "px4", None)
+    relay = FaultRelay(("127.0.0.1", 0), ("127.0.0.1", app_port(app)))
+    await relay.start()
+    reports = []
+    try:
+        for _ in range(2):
+            plant = await start_plant(scenario, relay, "px4", lockstep=True, speedup=10.0)
+            relay.plant_addr = ("127.0.0.1", plant.bound_port or 0)
+            try:
+                reports.append(await plant.run_until_done())
+            finally:
+                await plant.stop()
+    finally:
+        app.stop.set()
+        rc = await asyncio.wait_for(app_task, 10.0)
+        relay.close()
+    t = app.tracker
+    assert rc == 0
+    assert t.est.counters["initialised"] == 2  # the second vehicle's time went back: fresh filter
+    assert ("PILOT", "TRACK") in t.transitions  # the rebooted autopilot came up out of OFFBOARD
+    assert t.mode.value == "TRACK" and t.engaged
+    assert reports[1]["offboard_fraction"] > 0.5
+
+
+@pytest.mark.xfail(strict=True, reason="app: one stale LOCAL_POSITION_NED resets the filter (fix pending)")
+async def test_a_stale_state_with_time_boot_ms_going_back_neither_resets_nor_steers() -> None:
+    cfg = paper_config()
+    codec = autopilot_codec()
+    resets: list[int] = []
+
+    async def stale(plant: Plant, app: App, relay: FaultRelay) -> None:
+        await at_plant_time(plant, 12.0)
+        before = app.tracker.est.counters["initialised"]
+        ms = plant.clock.time_boot_ms - 5000
+        relay.inject(codec.local_position_ned_encode(ms, 500.0, 500.0, -10.0, 0.0, 0.0, 0.0).pack(codec))
+        await at_plant_time(plant, 14.0)
+        resets.append(app.tracker.est.counters["initialised"] - before)
+
+    f = await fly_relayed(short_turn(), cfg, stale)
+    assert resets == [0]
+    assert violations(f.report, paper_bounds(cfg)) == []
+    assert f.app.tracker.mode.value == "TRACK"
+
+
+async def test_duplicated_and_reordered_datagrams_are_flown_through_within_the_paper_bounds() -> None:
+    cfg = paper_config()
+
+    async def shuffle(plant: Plant, app: App, relay: FaultRelay) -> None:
+        relay.faults.duplicate_p = 0.2
+        relay.faults.reorder_p = 0.1
+
+    # A reordered state reaches the app only after the next datagram: the lockstep wait for
+    # its answer times out, kept short here.
+    f = await fly_relayed(short_turn(), cfg, shuffle, seed=3, answer_timeout_s=0.01)
+    assert f.relay.counters["duplicated"] > 500 and f.relay.counters["reordered"] > 200
+    t = f.app.tracker
+    # A duplicated state is not a second control step.
+    assert t.counters.control_steps <= f.plant.clock.step_index + 1
+    assert t.est.counters["out_of_order"] > 0  # duplicated detections refused by their stamp
+    assert violations(f.report, paper_bounds(cfg)) == []
+    assert t.mode.value == "TRACK" and f.rc == 0
+
+
+async def test_a_1khz_detection_storm_does_not_stall_the_stream_or_the_track(tmp_path: Path) -> None:
+    cfg = paper_config()
+    per_frame = round(1000.0 / short_turn().camera.rate_hz)
+
+    async def storm(plant: Plant, app: App, relay: FaultRelay) -> None:
+        await at_plant_time(plant, 10.0)
+        relay.faults.storm = {mavlink.MAVLINK_MSG_ID_CAMERA_TRACKING_IMAGE_STATUS: per_frame}
+        await at_plant_time(plant, 25.0)
+        relay.faults.storm = {}
+
+    f = await fly_relayed(short_turn(), cfg, storm, log_dir=tmp_path)
+    t = f.app.tracker
+    assert t.est.counters["out_of_order"] > 100 * per_frame  # 15 s x 15 Hz x 66 copies
+    assert max(setpoint_gaps_s(tmp_path / "mavlink.tlog")) < MAX_SETPOINT_GAP_S
+    assert violations(f.report, paper_bounds(cfg)) == []
+    assert t.mode.value == "TRACK"
+
+
+async def test_one_false_geo_detection_a_kilometre_away_is_an_outlier_and_changes_nothing() -> None:
+    cfg = paper_config()
+    scenario = short_turn(source="geo")
+    cam = autopilot_codec(100)
+
+    async def false_hit(plant: Plant, app: App, relay: FaultRelay) -> None:
+        await at_plant_time(plant, 15.0)
+        h = scenario.home
+        lat, lon, alt = pymap3d.ned2geodetic(1000.0, 0.0, 0.0, h.lat_deg, h.lon_deg, h.alt_m)
+        msg = cam.camera_tracking_geo_status_encode(
+            mavlink.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE, round(lat * 1e7), round(lon * 1e7), alt,
+            0.5, 0.5, 0.0, 0.0, 0.0, 0.25, 1000.0, 0.0, math.nan,
+        )  # fmt: skip
+        relay.inject(msg.pack(cam))
+
+    f = await fly_relayed(scenario, cfg, false_hit)
+    clean = await fly_relayed(scenario, cfg)
+    t = f.app.tracker
+    assert t.est.counters["outlier"] == 1 and t.est.counters["reinitialised"] == 0
+    assert clean.app.tracker.est.counters["outlier"] == 0
+    for key in ("min", "max", "rms_error"):
+        assert f.report["distance_m"][key] == pytest.approx(clean.report["distance_m"][key], abs=0.01)
+
+
+async def test_autopilot_refusing_offboard_gets_bounded_retries_and_a_clear_message(tmp_path: Path) -> None:
+    cfg = paper_config()
+    cfg = replace(cfg, tracker=replace(cfg.tracker, command_timeout_s=0.2))
+    refused: list[str] = []
+
+    async def refuse(plant: Plant, app: App, relay: FaultRelay) -> None:
+        plant.autopilot.refused_modes = {"OFFBOARD"}
+        await asyncio.wait_for(_until(lambda: app.tracker.offboard_refused), 20.0)
+        refused.extend(app.statustexts)
+
+    f = await fly_relayed(short_turn(), cfg, refuse, log_dir=tmp_path)
+    conn = mavutil.mavlink_connection(str(tmp_path / "mavlink.tlog"))
+    set_modes = 0
+    notices = []
+    while (m := conn.recv_match(type=["COMMAND_LONG", "STATUSTEXT"])) is not None:
+        if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_DO_SET_MODE:
+            set_modes += 1
+        elif m.get_type() == "STATUSTEXT" and m.get_srcComponent() == cfg.vehicle.own_compid:
+            notices.append(m.text)
+    assert set_modes == cfg.tracker.command_retries + 1
+    assert any("request offboard failed: DENIED" in n for n in notices)
+    assert "OFFBOARD refused" in refused
+    assert f.report["offboard_fraction"] == 0.0
+    assert f.app.tracker.mode.value == "TRACK" and f.rc == 0
+
+
+async def _until(cond: Callable[[], bool]) -> None:
+    """Wait for a condition that an event sets; checked on each loop pass the app makes."""
+    while not cond():
+        await asyncio.sleep(0.01)
