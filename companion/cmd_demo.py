@@ -153,12 +153,13 @@ async def fly(
     start_airborne: bool = True,
     plant_hook: Any = None,
     bringup: Bringup | None = None,
+    plant_out_extra: tuple[str, ...] = (),
 ) -> Flight:
     """Run the plant and the tracker together to the scenario's end; return the report.
 
     Port 0 picks a free port. The app listens (udpin) on app_port; the plant listens on
-    plant_port and sends to the app. plant_hook(plant, app) -> awaitable, if given, runs
-    alongside the flight (tests use it to inject events).
+    plant_port and sends to the app (and to plant_out_extra "host:port"s). plant_hook(plant,
+    app) -> awaitable, if given, runs alongside the flight (tests use it to watch or inject).
     """
     if app_port == 0 and backend == "mavsdk":
         app_port = _free_udp_port()  # MAVSDK cannot tell which port it bound
@@ -182,7 +183,7 @@ async def fly(
         PlantConfig(
             autopilot=autopilot,
             listen=f"udp:127.0.0.1:{plant_port}",
-            out=(f"127.0.0.1:{app_port}",),
+            out=(f"127.0.0.1:{app_port}", *plant_out_extra),
             speedup=speedup,
             lockstep=lockstep,
             start_airborne=start_airborne,

@@ -1,7 +1,8 @@
 """One MAVLink 2 link over an asyncio transport: parse, count and drop bad data, send, log.
 
-Parsing is pymavlink's MAVLink object (parse_buffer) in robust mode, one parser per source
-address, so a truncated datagram from one sender cannot corrupt another's stream. MAVLink 1
+Parsing is pymavlink's MAVLink object (parse_buffer) in robust mode: a fresh parser per UDP
+datagram (whole packets), one per source on a byte stream (TCP, serial), so a truncated packet
+cannot corrupt what follows it. MAVLink 1
 packets and packets that fail their CRC are counted and dropped. On udpin links we send only
 to the peer the caller chose (the autopilot's address), never to whoever wrote last.
 """
@@ -58,7 +59,8 @@ class MavlinkLink:
         self.on_message = on_message
         self.tlog = tlog
         self.mav = mavlink2.MAVLink(_Sink(self), own_sysid, own_compid)
-        self._parsers: dict[Address, mavlink2.MAVLink] = {}
+        self._parsers: dict[Address, mavlink2.MAVLink] = {}  # stream links: one per source
+        self._datagrams = endpoint.kind in ("udpin", "udpout")
         self.transport: Transport | None = None
         self.closed = False
         self.counters = {
@@ -102,18 +104,27 @@ class MavlinkLink:
         self.closed = True
 
     def _on_data(self, data: bytes, addr: Address) -> None:
+        if self._datagrams:
+            # A datagram holds whole packets: a fresh parser (2 us) so a truncated tail
+            # cannot swallow the start of the next datagram.
+            self._parse(make_parser(), data, addr)
+            return
         parser = self._parsers.get(addr)
         if parser is None:
             if len(self._parsers) >= MAX_SOURCES:
                 self.counters["rx_sources_dropped"] += 1
                 return
             parser = self._parsers[addr] = make_parser()
+        if not self._parse(parser, data, addr):
+            del self._parsers[addr]  # its buffer may hold the junk: start clean
+
+    def _parse(self, parser: mavlink2.MAVLink, data: bytes, addr: Address) -> bool:
+        """Deliver the messages in data; False if the parser choked on it."""
         try:
             msgs = parser.parse_buffer(data) or []
         except Exception:  # pymavlink raises bare MAVError/struct.error on junk
             self.counters["rx_bad_data"] += 1
-            del self._parsers[addr]  # its buffer may hold the junk: start clean
-            return
+            return False
         for msg in msgs:
             if isinstance(msg, mavlink2.MAVLink_bad_data) or msg.get_type() == "BAD_DATA":
                 self.counters["rx_bad_data"] += 1
@@ -126,6 +137,7 @@ class MavlinkLink:
             if self.tlog is not None:
                 self.tlog.write(bytes(buf))
             self.on_message(msg, addr)
+        return True
 
     def close(self) -> None:
         if self.transport is not None:

@@ -1,0 +1,183 @@
+"""The MAVLink links over real UDP sockets: URLs, bad bytes counted and dropped, NaN never
+past the decoder, answers only to the autopilot, and detections on a second endpoint."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+import socket
+from pathlib import Path
+
+os.environ["MAVLINK20"] = "1"
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from companion.autopilot import events as ev
+from companion.autopilot.decode import Decoder
+from companion.cmd_demo import PAPER_CONFIG, fly, paper_bounds, violations
+from companion.config import load_config
+from companion.errors import UsageError
+from companion.link.mavlink_link import MavlinkLink
+from companion.link.url import Endpoint, parse_url
+from sim_bridge.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize(
+    ("url", "want"),
+    [
+        ("udpin://0.0.0.0:14540", Endpoint("udpin", "0.0.0.0", 14540)),
+        ("udpin:0.0.0.0:14540", Endpoint("udpin", "0.0.0.0", 14540)),
+        ("udp://:14540", Endpoint("udpin", "0.0.0.0", 14540)),
+        ("udpout://10.0.0.2:14550", Endpoint("udpout", "10.0.0.2", 14550)),
+        ("udpout:10.0.0.2:14550", Endpoint("udpout", "10.0.0.2", 14550)),
+        ("tcp://127.0.0.1:5760", Endpoint("tcp", "127.0.0.1", 5760)),
+        ("tcp:127.0.0.1:5760", Endpoint("tcp", "127.0.0.1", 5760)),
+        ("serial:///dev/ttyAMA0:921600", Endpoint("serial", device="/dev/ttyAMA0", baud=921600)),
+    ],
+)
+def test_urls_in_mavsdk_and_pymavlink_forms(url: str, want: Endpoint) -> None:
+    assert parse_url(url) == want
+
+
+@pytest.mark.parametrize("url", ["14540", "ftp://x:1", "udpout://h:0", "tcp://h:x", "serial://ttyS0:9600"])
+def test_bad_urls_are_usage_errors(url: str) -> None:
+    with pytest.raises(UsageError, match="connection URL"):
+        parse_url(url)
+
+
+def _pack(msg: object, sysid: int = 1, compid: int = 1) -> bytes:
+    mav = mavlink2.MAVLink(None, sysid, compid)
+    return msg.pack(mav)  # type: ignore[attr-defined]
+
+
+def _heartbeat() -> object:
+    return mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 4, 3)
+
+
+async def test_bad_bytes_and_mavlink1_are_counted_dropped_and_the_stream_goes_on() -> None:
+    got: list[str] = []
+    done = asyncio.Event()
+
+    def on_msg(m: object, addr: object) -> None:
+        got.append(m.get_type())  # type: ignore[attr-defined]
+        if m.get_type() == "HEARTBEAT":  # type: ignore[attr-defined]
+            done.set()
+
+    link = MavlinkLink(parse_url("udpin://127.0.0.1:0"), 1, 191, on_msg)
+    await link.open()
+    port = link.transport.local_address[1]  # type: ignore[union-attr]
+    good = _pack(mavlink2.MAVLink_attitude_message(1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    corrupt = bytearray(good)
+    corrupt[12] ^= 0xFF  # a payload byte: the CRC no longer matches
+    mav1 = mavlink2.MAVLink(None, 1, 1)
+    v1 = _heartbeat().pack(mav1, force_mavlink1=True)  # type: ignore[attr-defined]
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for junk in (bytes(corrupt), os.urandom(300), b"\xfd\x09", v1, good + _pack(_heartbeat())):
+            s.sendto(junk, ("127.0.0.1", port))
+        await asyncio.wait_for(done.wait(), 5.0)
+    link.close()
+    assert got == ["ATTITUDE", "HEARTBEAT"]
+    assert link.counters["rx_bad_data"] >= 2
+    assert link.counters["rx_mavlink1"] == 1
+
+
+def test_non_finite_vehicle_state_never_leaves_the_decoder() -> None:
+    d = Decoder()
+    mav = mavlink2.MAVLink(None, 1, 1)
+    nan_pos = mavlink2.MAVLink_local_position_ned_message(10, math.nan, 0, -10, 0, 0, 0)
+    inf_att = mavlink2.MAVLink_attitude_message(10, 0.0, math.inf, 0.0, 0, 0, 0)
+    bad_q = mavlink2.MAVLink_gimbal_device_attitude_status_message(1, 1, 10, 0, [math.nan] * 4, 0, 0, 0, 0)
+    bad_px = mavlink2.MAVLink_camera_tracking_image_status_message(1, 1, 0, math.nan, 0.5, 0, 0, 0, 0, 0)
+    for m in (nan_pos, inf_att, bad_q, bad_px):
+        parsed = mavlink2.MAVLink(None).parse_buffer(m.pack(mav))[0]
+        assert d.decode(parsed) is None
+    assert sum(d.counters.values()) == 4
+    ok = mavlink2.MAVLink(None).parse_buffer(
+        mavlink2.MAVLink_local_position_ned_message(10, 1.0, 2.0, -10, 0, 0, 0).pack(mav)
+    )[0]
+    assert isinstance(d.decode(ok), ev.LocalPosition)
+
+
+async def test_udpin_answers_only_the_autopilot_not_a_stray_sender() -> None:
+    heard = asyncio.Event()
+
+    def on_msg(m: object, addr: object) -> None:
+        if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1:  # type: ignore[attr-defined]
+            link.set_peer(addr)  # type: ignore[arg-type]
+            heard.set()
+
+    link = MavlinkLink(parse_url("udpin://127.0.0.1:0"), 1, 191, on_msg)
+    await link.open()
+    port = link.transport.local_address[1]  # type: ignore[union-attr]
+    with (
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as autopilot,
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stray,
+    ):
+        autopilot.bind(("127.0.0.1", 0))
+        stray.bind(("127.0.0.1", 0))
+        stray.setblocking(False)
+        stray.sendto(_pack(_heartbeat(), 255, 190), ("127.0.0.1", port))  # a GCS that writes first
+        autopilot.sendto(_pack(_heartbeat()), ("127.0.0.1", port))
+        await asyncio.wait_for(heard.wait(), 5.0)
+        stray.sendto(_pack(_heartbeat(), 255, 190), ("127.0.0.1", port))  # ... and again, last
+        link.send(mavlink2.MAVLink_statustext_message(6, b"to the autopilot"))
+        loop = asyncio.get_running_loop()
+        data = await asyncio.wait_for(loop.sock_recv(autopilot, 2048), 5.0)
+        assert mavlink2.MAVLink(None).parse_buffer(data)[0].get_type() == "STATUSTEXT"
+        with pytest.raises(BlockingIOError):
+            stray.recv(2048)
+    link.close()
+
+
+class _Relay(asyncio.DatagramProtocol):
+    """A vision process on its own link: forwards the camera's messages, nothing else."""
+
+    def __init__(self, to: tuple[str, int]) -> None:
+        self.to = to
+        self.parser = mavlink2.MAVLink(None)
+        self.transport: asyncio.DatagramTransport | None = None
+        self.forwarded = 0
+
+    def connection_made(self, transport: asyncio.BaseTransport) -> None:
+        self.transport = transport  # type: ignore[assignment]
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        for m in self.parser.parse_buffer(data) or []:
+            if m.get_srcComponent() in (100, 154) and self.transport is not None:
+                self.transport.sendto(bytes(m.get_msgbuf()), self.to)
+                self.forwarded += 1
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+async def test_detections_on_a_second_endpoint_track_the_turn() -> None:
+    cfg = load_config(PAPER_CONFIG)
+    # Nothing on the vehicle link counts as a camera: only the --detections link can feed us.
+    from dataclasses import replace
+
+    cfg = replace(cfg, camera=replace(cfg.camera, compids=(99,)))
+    det_port = _free_udp_port()
+    loop = asyncio.get_running_loop()
+    relay_t, relay = await loop.create_datagram_endpoint(
+        lambda: _Relay(("127.0.0.1", det_port)), local_addr=("127.0.0.1", 0)
+    )
+    relay_port = relay_t.get_extra_info("sockname")[1]
+    try:
+        flight = await fly(load_scenario(ROOT / "scenarios" / "sudden-turn.toml"), cfg, "px4",
+                           lockstep=True, detections=f"udpin://127.0.0.1:{det_port}",
+                           plant_out_extra=(f"127.0.0.1:{relay_port}",))  # fmt: skip
+    finally:
+        relay_t.close()
+    counters = flight.app.backend.counters()
+    assert relay.forwarded > 1000
+    assert counters["detections_rx_messages"] > 1000
+    assert counters["rx_filtered_source"] > 500  # the camera on the vehicle link: ignored
+    assert violations(flight.report, paper_bounds(cfg)) == []
