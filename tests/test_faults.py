@@ -10,6 +10,7 @@ import asyncio
 import itertools
 import math
 import os
+import sys
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -21,6 +22,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion import cli
 from companion.app import App
 from companion.cmd_demo import PAPER_CONFIG, calibrated_camera, paper_bounds, violations
 from companion.cmd_run import make_app
@@ -338,6 +340,51 @@ async def test_autopilot_refusing_offboard_gets_bounded_retries_and_a_clear_mess
     assert "OFFBOARD refused" in refused
     assert f.report["offboard_fraction"] == 0.0
     assert f.app.tracker.mode.value == "TRACK" and f.rc == 0
+
+
+def test_a_missing_serial_device_is_one_line_and_exit_1(capsys: pytest.CaptureFixture[str]) -> None:
+    rc = cli.main(["run", "--connect", "serial:///dev/companion-no-such-tty:57600"])
+    err = capsys.readouterr().err
+    assert rc == 1
+    assert err.count("\n") == 1 and "/dev/companion-no-such-tty" in err and "cannot open" in err
+
+
+@pytest.mark.xfail(strict=True, reason="app: a serial device that goes away is not noticed (fix pending)")
+async def test_a_serial_device_unplugged_mid_flight_ends_the_app_with_one_line_and_exit_1() -> None:
+    master, slave = os.openpty()  # the pty's slave is the "USB serial adapter"
+    dev = os.ttyname(slave)
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-m", "companion.cli", "run", "--connect", f"serial://{dev}:57600",
+        stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE,
+    )  # fmt: skip
+    assert proc.stderr is not None
+    codec = autopilot_codec()
+    heartbeat = codec.heartbeat_encode(2, 12, 0, 0, 4).pack(codec)
+
+    async def autopilot() -> None:
+        while True:
+            os.write(master, heartbeat)
+            await asyncio.sleep(0.1)  # a 10 Hz heartbeat, the autopilot's own pace
+
+    beat = asyncio.get_running_loop().create_task(autopilot())
+    try:
+        while b"autopilot is px4" not in await asyncio.wait_for(proc.stderr.readline(), 20.0):
+            pass
+    finally:
+        beat.cancel()
+    os.close(master)  # unplugged
+    os.close(slave)
+    try:
+        err = (await asyncio.wait_for(proc.stderr.read(), 10.0)).decode()
+        rc = await asyncio.wait_for(proc.wait(), 5.0)
+    finally:
+        if proc.returncode is None:
+            proc.kill()
+            await proc.wait()
+    assert rc == 1
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith("companion: error: ") and dev in last
 
 
 async def _until(cond: Callable[[], bool]) -> None:
