@@ -1,0 +1,154 @@
+"""The tracker's mode machine as a pure object: events in, actions out, no sockets."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from companion.autopilot import events as ev
+from companion.config import Config
+from companion.estimator import EstimatorParams, Measurement, TargetEstimator
+from companion.tracker import Mode, Notice, RequestMode, Setpoint, Tracker
+
+PX4_HOLD = 0x03040000  # AUTO.LOITER
+PX4_OFFBOARD = 0x00060000
+PX4_POSCTL = 0x00030000
+
+
+def make(engage: bool = True, **tracker: object) -> Tracker:
+    cfg = Config()
+    cfg = replace(cfg, tracker=replace(cfg.tracker, **tracker))
+    return Tracker(cfg, TargetEstimator(EstimatorParams()), engage=engage)
+
+
+def hb(mode: int) -> ev.Heartbeat:
+    return ev.Heartbeat(12, mode, True, 4)
+
+
+def state(t_s: float, north: float = 0.0) -> ev.LocalPosition:
+    return ev.LocalPosition(t_s, round(t_s * 1000), north, 0.0, -10.0, 0.0, 0.0, 0.0)
+
+
+def see_target(tr: Tracker, t_s: float, north: float) -> None:
+    tr.est.update(Measurement(t_s, north, 0.0, cov_pos=np.eye(2) * 0.01))
+
+
+def fly(tr: Tracker, t0: float, t1: float, target_speed: float | None = 5.0, wall0: float = 0.0) -> list:
+    """50 Hz of vehicle state from t0 to t1 (a heartbeat each second); target seen at 15 Hz."""
+    out: list = []
+    k = 0
+    t = t0
+    while t < t1 - 1e-9:
+        if k % 50 == 0:
+            out += tr.on_heartbeat(hb(tr.custom_mode if tr.custom_mode is not None else PX4_HOLD), wall0 + t)
+        out += tr.on_attitude(ev.Attitude(t, 0.0, 0.0, 0.0))
+        if target_speed is not None and k % 3 == 0:
+            see_target(tr, t, 20.0 + target_speed * t)
+        out += tr.on_local_position(state(t), wall0 + t)
+        k += 1
+        t = t0 + k * 0.02
+    return out
+
+
+def test_streams_first_then_asks_for_offboard_after_one_second_of_tracking() -> None:
+    tr = make()
+    actions = fly(tr, 0.0, 0.98)
+    assert tr.mode == Mode.TRACK
+    assert not any(isinstance(a, RequestMode) for a in actions)
+    assert sum(isinstance(a, Setpoint) for a in actions) >= 45
+    actions = fly(tr, 0.98, 1.3)
+    assert RequestMode("offboard") in actions
+
+
+def test_setpoints_carry_the_state_stamp_and_stay_finite_and_in_limits() -> None:
+    tr = make()
+    sps = [a for a in fly(tr, 0.0, 5.0) if isinstance(a, Setpoint)]
+    lim = tr.cfg.limits
+    stamps = {round(k * 20) for k in range(250)}
+    for sp in sps:
+        assert sp.time_boot_ms in stamps
+        assert all(math.isfinite(v) for v in (sp.vx, sp.vy, sp.vz, sp.yaw_rate))
+        assert math.hypot(sp.vx, sp.vy) <= lim.max_speed_m_s + 1e-9
+        assert abs(sp.yaw_rate) <= lim.max_yaw_rate_rad_s + 1e-12
+
+
+def test_pilot_mode_change_stops_commanding_and_retake_is_off_by_default() -> None:
+    tr = make()
+    fly(tr, 0.0, 2.0)
+    tr.on_heartbeat(hb(PX4_OFFBOARD), 2.0)
+    assert tr.engaged
+    actions = tr.on_heartbeat(hb(PX4_POSCTL), 2.1)
+    assert tr.mode == Mode.PILOT and not tr.engaged
+    assert any(isinstance(a, Notice) and "PILOT" in a.text for a in actions)
+    after = fly(tr, 2.1, 6.0)
+    assert not any(isinstance(a, Setpoint | RequestMode) for a in after)
+    assert not any(isinstance(a, Setpoint) for a in tr.on_timer(7.0))
+
+
+def test_our_own_hold_request_is_not_a_pilot_takeover() -> None:
+    tr = make()
+    fly(tr, 0.0, 2.0)
+    tr.on_heartbeat(hb(PX4_OFFBOARD), 2.0)
+    actions = tr.shutdown()
+    assert Setpoint(0.0, 0.0, 0.0, 0.0, tr.last_setpoint.time_boot_ms) in actions  # type: ignore[union-attr]
+    assert RequestMode("hold") in actions
+    tr.on_heartbeat(hb(PX4_HOLD), 2.1)
+    assert tr.mode != Mode.PILOT
+
+
+def test_shutdown_without_control_sends_zero_but_no_mode_change() -> None:
+    tr = make(engage=False)
+    fly(tr, 0.0, 2.0)
+    actions = tr.shutdown()
+    assert any(isinstance(a, Setpoint) and a.vx == a.vy == a.yaw_rate == 0.0 for a in actions)
+    assert not any(isinstance(a, RequestMode) for a in actions)
+
+
+def test_no_heartbeat_for_link_timeout_is_link_lost_for_good() -> None:
+    tr = make(link_timeout_s=1.0)
+    fly(tr, 0.0, 2.0)  # heartbeats at wall 0 and 1 s
+    tr.on_timer(1.95)
+    assert tr.mode != Mode.LINK_LOST
+    actions = tr.on_timer(2.05)
+    assert tr.mode == Mode.LINK_LOST
+    assert any(isinstance(a, Notice) and "LINK_LOST" in a.text for a in actions)
+    later = fly(tr, 4.0, 8.0, wall0=0.0)  # heartbeats and state again
+    assert tr.mode == Mode.LINK_LOST
+    assert not any(isinstance(a, Setpoint | RequestMode) for a in later)
+
+
+def test_watchdog_resends_the_last_setpoint_with_its_old_stamp_then_zero_when_state_stops() -> None:
+    tr = make(state_timeout_s=0.5)
+    fly(tr, 0.0, 2.0)
+    last = tr.last_setpoint
+    assert last is not None
+    wall = 1.98
+    resent = tr.on_timer(wall + 0.03)
+    assert resent == [last]  # same command, same time_boot_ms
+    stale = tr.on_timer(wall + 0.6)
+    assert stale == [replace(last, vx=0.0, vy=0.0, vz=0.0, yaw_rate=0.0)]
+
+
+def test_detection_gap_coasts_then_holds_then_tracks_on_reacquisition() -> None:
+    tr = make(detection_timeout_s=0.3, coast_s=1.0)
+    fly(tr, 0.0, 3.0)
+    assert tr.mode == Mode.TRACK
+    fly(tr, 3.0, 3.5, target_speed=None)
+    assert tr.mode == Mode.COAST
+    actions = fly(tr, 3.5, 8.0, target_speed=None)
+    assert tr.mode == Mode.HOLD
+    hold = [a for a in actions if isinstance(a, Setpoint)][-50:]
+    assert all(a.vx == a.vy == a.yaw_rate == 0.0 for a in hold)  # stopped, yaw kept
+    fly(tr, 8.0, 8.5)
+    assert tr.mode == Mode.TRACK
+    assert tr.transitions[-3:] == [("TRACK", "COAST"), ("COAST", "HOLD"), ("HOLD", "TRACK")]
+
+
+def test_a_refused_offboard_request_is_reported_and_not_repeated() -> None:
+    tr = make()
+    fly(tr, 0.0, 1.5)
+    actions = tr.on_command_failed("offboard", "DENIED (no offboard signal)")
+    assert any(isinstance(a, Notice) and "DENIED" in a.text and a.severity == 3 for a in actions)
+    assert not any(isinstance(a, RequestMode) for a in fly(tr, 1.5, 4.0))
