@@ -13,9 +13,11 @@ Camera frame: x along the optical axis, y to the image's right, z to its bottom 
 as MAVLink's gimbal frames). point_x, point_y are normalised to 0..1 from the top-left corner;
 a pinhole camera whose horizontal field of view spans the image width.
 
-Times: CAMERA_TRACKING_* carry no time field, so their capture time is the latest vehicle
-time minus the configured latency; FOLLOW_TARGET.timestamp is used when it is on the vehicle's
-clock (within MAX_CLOCK_SKEW_S of it), else the same rule applies (phones stamp UTC).
+Times (chosen by the tracker): CAMERA_TRACKING_* carry no time field, so their capture time
+is the time_boot_ms of the GIMBAL_DEVICE_ATTITUDE_STATUS sent with the frame when one is recent,
+else the latest vehicle time minus the configured latency; FOLLOW_TARGET.timestamp is used when
+it is on the vehicle's clock (within MAX_CLOCK_SKEW_S of it), else the latency rule applies
+(phones stamp UTC).
 """
 
 from __future__ import annotations
