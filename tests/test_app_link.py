@@ -181,3 +181,17 @@ async def test_detections_on_a_second_endpoint_track_the_turn() -> None:
     assert counters["detections_rx_messages"] > 1000
     assert counters["rx_filtered_source"] > 500  # the camera on the vehicle link: ignored
     assert violations(flight.report, paper_bounds(cfg)) == []
+
+
+def test_a_link_that_cannot_open_is_one_line_and_exit_1(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from companion import cli
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        closed = s.getsockname()[1]  # nothing listens once it is closed
+    for url in (f"tcp://127.0.0.1:{closed}", f"serial://{tmp_path}/no-such-tty:57600"):
+        assert cli.main(["run", "--connect", url]) == 1
+        err = capsys.readouterr().err
+        assert "cannot open" in err and err.count("\n") == 1 and "Traceback" not in err

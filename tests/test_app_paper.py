@@ -79,6 +79,11 @@ async def test_sudden_turn_keeps_d_in_R_to_R_plus_Rmax_and_e2_within_theta_max(
     # GUIDED, which the plant counts as "mode"); nothing is ever refused for what it says.
     assert set(r["refused_setpoints"]) <= {"mode"}
     assert flight.app.tracker.mode.value == "TRACK"
+    # For the GCS: d, e1, e2 as NAMED_VALUE_FLOAT, transitions as STATUSTEXT; the streams asked for.
+    counters = flight.plant.counters
+    assert counters["in_NAMED_VALUE_FLOAT"] > 3 * 5 * 50  # 3 values at 5 Hz for most of 60 s
+    assert counters["in_STATUSTEXT"] >= len(flight.app.tracker.transitions)
+    assert counters["in_COMMAND_LONG"] >= 7  # SET_MESSAGE_INTERVAL for each stream, DO_SET_MODE
     assert_setpoints_finite_and_in_limits(tmp_path / "mavlink.tlog", cfg)
     assert_lockstep_contract(tmp_path / "mavlink.tlog")
 
