@@ -121,10 +121,10 @@ podman run --rm --network none --entrypoint /opt/venv/bin/python "$IMAGE" -c \
 done_step
 
 step "demo inside the container"
-# --network none: the demo's plant and tracker talk over the container's own loopback.
-# --lockstep: the plant steps on each setpoint, so a loaded machine cannot change the result.
+# --network none: the demo's plant and tracker talk over the container's own loopback. The
+# demo runs in lockstep by default (the plant steps on each setpoint): load cannot change it.
 set +e
-podman run --rm --network none "$IMAGE" demo --lockstep >"$WORK/report.json" 2>"$WORK/demo.log"
+podman run --rm --network none "$IMAGE" demo >"$WORK/report.json" 2>"$WORK/demo.log"
 rc=$?
 set -e
 tail -n 3 "$WORK/demo.log"
