@@ -59,7 +59,6 @@ class App:
         self.mode_changed = asyncio.Event()
         self.home: ev.HomePosition | None = None
         self.height_m: float | None = None
-        self.statustexts: list[str] = []
         self._tasks: set[asyncio.Task[Any]] = set()
         self._mode_tasks: set[asyncio.Task[Any]] = set()
         self.closing = False
@@ -96,7 +95,6 @@ class App:
                     e.gps_fix_type if e.gps_fix_type is not None else self.readiness.gps_fix_type,
                 )
             case ev.StatusText():
-                self.statustexts.append(e.text)
                 log.info("autopilot: %s", e.text)
             case ev.CommandAck():
                 pass
@@ -224,7 +222,13 @@ class App:
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError):
                 loop.add_signal_handler(sig, self.stop.set)
-        await self.backend.start(self.on_event)
+        try:
+            await self.backend.start(self.on_event)
+        except BaseException:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                with contextlib.suppress(NotImplementedError, RuntimeError):
+                    loop.remove_signal_handler(sig)
+            raise
         self.started.set()
         timer = self._spawn(self._timer())
         rc = 0

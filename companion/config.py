@@ -69,7 +69,7 @@ class TrackerConfig:
     prediction_lead_s: float = 0.02  # the setpoint acts this long after the state it answers
     gimbal: str = "fixed"
     engage: str = "pilot"  # "pilot": wait for OFFBOARD/GUIDED; "auto": switch when ready
-    retake_control: bool = False  # after a pilot takeover, take control back on reacquisition
+    retake_control: bool = False  # after a pilot takeover, stream so the pilot can hand back
     command_retries: int = 3  # refused or unanswered commands are retried this many times
     command_timeout_s: float = 1.0  # wait this long for a COMMAND_ACK
 

@@ -8,7 +8,9 @@ Modes (every transition is logged and sent as STATUSTEXT):
 
     WAIT_VEHICLE -> WAIT_TARGET -> TRACK <-> COAST -> HOLD -> TRACK (reacquired)
     any -> PILOT      the autopilot left OFFBOARD/GUIDED for a mode we did not ask for:
-                      stop commanding; back only if tracker.retake_control
+                      stop commanding and never ask for the mode again; with
+                      tracker.retake_control the stream goes on (ignored by the autopilot)
+                      so that the pilot can hand control back by selecting the mode
     any -> LINK_LOST  no autopilot HEARTBEAT for link_timeout_s (wall clock): stop, for good
 
 Times: the control step runs on vehicle time (LOCAL_POSITION_NED.time_boot_ms), at most
@@ -248,11 +250,14 @@ class Tracker:
         if changed:
             out.append(Notice(f"vehicle mode {name}{' (armed)' if hb.armed else ''}"))
         offboard = self.flavour.is_offboard(hb.custom_mode)
-        if offboard and not self.engaged and not self.standby and self.mode in STREAMING:
+        handed_back = self.mode == Mode.PILOT and self.cfg.tracker.retake_control
+        if offboard and not self.engaged and not self.standby and (self.mode in STREAMING or handed_back):
             # Our own request or the pilot selecting it: either way we are now in command.
             self.engaged = True
             self.requested = None
             out.append(Notice(f"engaged: vehicle in {name}"))
+            if handed_back:
+                out += self._to(Mode.WAIT_TARGET, "the pilot handed control back (retake_control)")
         elif not offboard and self.engaged:
             self.engaged = False
             if self.requested == "hold":
@@ -402,12 +407,7 @@ class Tracker:
         out: list[Action] = []
         self.counters.control_steps += 1
         mode, est = self._target_mode(lp.t_s)
-        if self.mode == Mode.PILOT:
-            # retake_control: resume only when the target is tracked again.
-            if mode != Mode.TRACK:
-                return out
-            out += self._to(Mode.TRACK, "target tracked; retaking control (retake_control)")
-        else:
+        if self.mode != Mode.PILOT:  # PILOT with retake_control: stream, keep the mode
             why = {
                 Mode.TRACK: "target acquired" if self.mode == Mode.WAIT_TARGET else "reacquired",
                 Mode.COAST: "no detection; following the prediction",

@@ -152,3 +152,19 @@ def test_a_refused_offboard_request_is_reported_and_not_repeated() -> None:
     actions = tr.on_command_failed("offboard", "DENIED (no offboard signal)")
     assert any(isinstance(a, Notice) and "DENIED" in a.text and a.severity == 3 for a in actions)
     assert not any(isinstance(a, RequestMode) for a in fly(tr, 1.5, 4.0))
+
+
+def test_retake_control_streams_in_pilot_so_the_pilot_can_hand_control_back() -> None:
+    tr = make(retake_control=True)
+    fly(tr, 0.0, 2.0)
+    tr.on_heartbeat(hb(PX4_OFFBOARD), 2.0)
+    tr.on_heartbeat(hb(PX4_POSCTL), 2.1)
+    assert tr.mode == Mode.PILOT and not tr.engaged
+    during = fly(tr, 2.1, 5.0)
+    assert tr.mode == Mode.PILOT
+    assert any(isinstance(a, Setpoint) for a in during)  # PX4 needs the stream to re-enter
+    assert not any(isinstance(a, RequestMode) for a in during)  # ... but we never ask
+    tr.on_heartbeat(hb(PX4_OFFBOARD), 5.0)
+    assert tr.engaged
+    fly(tr, 5.0, 5.5)
+    assert tr.transitions[-2:] == [("PILOT", "WAIT_TARGET"), ("WAIT_TARGET", "TRACK")]

@@ -74,9 +74,6 @@ class Px4:
     def is_offboard(self, custom_mode: int) -> bool:
         return self.main_sub(custom_mode)[0] == 6
 
-    def is_hold(self, custom_mode: int) -> bool:
-        return self.main_sub(custom_mode) == (4, 3)
-
     def takeoff_altitude(self, height_m: float, home_amsl_m: float) -> float:
         """NAV_TAKEOFF param7: PX4 wants AMSL."""
         return home_amsl_m + height_m
@@ -121,9 +118,6 @@ class ArduPilot:
 
     def is_offboard(self, custom_mode: int) -> bool:
         return custom_mode == 4
-
-    def is_hold(self, custom_mode: int) -> bool:
-        return custom_mode in (5, 17)  # LOITER or BRAKE
 
     def takeoff_altitude(self, height_m: float, home_amsl_m: float) -> float:
         """NAV_TAKEOFF param7: ArduCopter wants the height above home."""

@@ -53,7 +53,6 @@ class UdpTransport(Transport):
     def __init__(self, transport: asyncio.DatagramTransport, peer: Address) -> None:
         self._t = transport
         self.peer = peer
-        self.send_errors = 0
 
     def send(self, data: bytes) -> bool:
         if self.peer is None or self._t.is_closing():
