@@ -26,7 +26,6 @@ from companion.telemetry import Telemetry
 log = logging.getLogger("companion")
 
 SHUTDOWN_TIMEOUT_S = 5.0  # the hold-mode request at shutdown gets this long, retries included
-BRINGUP_POLL_S = 0.5  # how often the SITL bring-up re-checks a condition it waits for
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,7 +55,7 @@ class App:
         self.started = asyncio.Event()  # the links are open (a test or demo may start its plant)
         self.readiness = ev.ArmReadiness()
         self.heartbeat_seen = asyncio.Event()
-        self.mode_changed = asyncio.Event()
+        self.state_changed = asyncio.Event()  # set on every vehicle event the bring-up waits on
         self.home: ev.HomePosition | None = None
         self.height_m: float | None = None
         self._tasks: set[asyncio.Task[Any]] = set()
@@ -76,11 +75,8 @@ class App:
             case ev.Attitude():
                 actions = t.on_attitude(e)
             case ev.Heartbeat():
-                before = t.custom_mode
                 actions = t.on_heartbeat(e, wall_s)
                 self.heartbeat_seen.set()
-                if before != t.custom_mode:
-                    self.mode_changed.set()
             case ev.HomePosition():
                 self.home = e
                 actions = t.on_home(e)
@@ -98,6 +94,7 @@ class App:
                 log.info("autopilot: %s", e.text)
             case ev.CommandAck():
                 pass
+        self.state_changed.set()
         self.execute(actions, wall_s)
 
     def execute(self, actions: list[tr.Action], wall_s: float) -> None:
@@ -153,14 +150,15 @@ class App:
     # ---- bring-up (SITL: --arm --takeoff) ---------------------------------------------
 
     async def _wait_for(self, what: str, cond: Any, timeout_s: float) -> None:
+        """Until cond() holds, re-checked on each vehicle event; TimeoutError(what) after timeout_s."""
         deadline = time.monotonic() + timeout_s
         while not cond():
-            if time.monotonic() > deadline:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
                 raise TimeoutError(what)
-            self.mode_changed.clear()
-            # Woken by a mode change, or re-checked every BRINGUP_POLL_S for the other signals.
+            self.state_changed.clear()
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self.mode_changed.wait(), BRINGUP_POLL_S)
+                await asyncio.wait_for(self.state_changed.wait(), remaining)
 
     async def _bringup(self, b: Bringup) -> None:
         t = self.tracker

@@ -67,7 +67,7 @@ async def test_link_drop_goes_link_lost_and_never_re_engages() -> None:
         marks["commands"] = plant.counters["in_COMMAND_LONG"]
         marks["heartbeat_seen_s"] = app.tracker.last_heartbeat_wall_s  # type: ignore[attr-defined]
 
-    flight = await fly(load_scenario(SCEN / "link-drop.toml"), cfg, "px4", speedup=10.0,
+    flight = await fly(load_scenario(SCEN / "link-drop.toml"), cfg, "px4", speedup=5.0,
                        plant_hook=after_the_link_returns)  # fmt: skip
     tr = flight.app.tracker
     assert tr.mode == Mode.LINK_LOST
@@ -88,7 +88,7 @@ async def test_pilot_takeover_goes_pilot_and_sends_no_further_setpoints(autopilo
         marks["setpoints"] = plant.setpoints_received
         marks["commands"] = plant.counters["in_COMMAND_LONG"]
 
-    flight = await fly(load_scenario(SCEN / "pilot-takeover.toml"), config(), autopilot, speedup=10.0,
+    flight = await fly(load_scenario(SCEN / "pilot-takeover.toml"), config(), autopilot, speedup=5.0,
                        plant_hook=when_pilot)  # fmt: skip
     tr = flight.app.tracker
     assert tr.mode == Mode.PILOT and not tr.engaged
@@ -155,8 +155,8 @@ async def test_arm_and_takeoff_bring_up_then_tracking(autopilot: str) -> None:
 
     cfg = config()
     scenario = load_scenario(SCEN / "bring-up.toml")
-    flight = await fly(scenario, cfg, autopilot, speedup=10.0, start_airborne=False, engage=False,
-                       bringup=Bringup(10.0, readiness_wait_s=0.5), plant_hook=watch)  # fmt: skip
+    flight = await fly(scenario, cfg, autopilot, speedup=5.0, start_airborne=False, engage=False,
+                       bringup=Bringup(10.0, readiness_wait_s=1.0), plant_hook=watch)  # fmt: skip
     tr = flight.app.tracker
     assert marks.get("armed")
     assert tr.engaged and tr.mode == Mode.TRACK

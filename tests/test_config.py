@@ -90,3 +90,12 @@ def test_cli_rejects_bad_connection_urls_with_exit_2(url: str, capsys: pytest.Ca
     assert cli.main(["run", "--connect", url]) == 2
     err = capsys.readouterr().err
     assert url in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    ("embedded", "source"),
+    [("paper.toml", "configs/paper.toml"), ("sudden-turn.toml", "scenarios/sudden-turn.toml")],
+)
+def test_embedded_defaults_are_copies_of_the_repo_files(embedded: str, source: str) -> None:
+    """companion/data ships inside the package for an install without the repo; keep it in step."""
+    assert (ROOT / "companion" / "data" / embedded).read_text() == (ROOT / source).read_text()
