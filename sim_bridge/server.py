@@ -738,6 +738,11 @@ class Plant:
             self.counters["parse_exceptions"] += 1
             self._parsers.pop(key, None)
             return
+        if isinstance(key, tuple) and key[0] == "udp" and parser.buf_len() > 0:
+            # A datagram holds whole packets: a cut-off tail must not swallow the start of the
+            # sender's next datagram. Only the buffer goes (the signing state stays).
+            self.counters["truncated_datagrams"] += 1
+            parser.buf, parser.buf_index, parser.expected_length = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2
         for msg in msgs:
             mtype = msg.get_type()
             if mtype == "BAD_DATA" and getattr(msg, "reason", "") == "Invalid signature":
