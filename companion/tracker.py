@@ -574,7 +574,8 @@ class Tracker:
         stamp = self.last_setpoint.time_boot_ms if self.last_setpoint else 0
         if self.mode not in (Mode.PILOT, Mode.LINK_LOST):
             out.append(Setpoint(0.0, 0.0, 0.0, 0.0, stamp))
-        if self.engaged:
+        # In command, or asked to be (the ACK may be in before the HEARTBEAT that shows it).
+        if self.engaged or self.requested == "offboard":
             self.requested = "hold"
             out.append(RequestMode("hold"))
         return out

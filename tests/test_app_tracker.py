@@ -168,3 +168,11 @@ def test_retake_control_streams_in_pilot_so_the_pilot_can_hand_control_back() ->
     assert tr.engaged
     fly(tr, 5.0, 5.5)
     assert tr.transitions[-2:] == [("PILOT", "WAIT_TARGET"), ("WAIT_TARGET", "TRACK")]
+
+
+def test_shutdown_right_after_asking_for_offboard_still_asks_for_hold() -> None:
+    """The autopilot may have switched (ACK in) before the HEARTBEAT that would show it."""
+    tr = make()
+    actions = fly(tr, 0.0, 1.3)
+    assert RequestMode("offboard") in actions and not tr.engaged
+    assert RequestMode("hold") in tr.shutdown()
