@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench paper clean docker-test
+.PHONY: demo test lint bench paper clean docker-test soak
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,10 @@ docker-test:
 bench: $(STAMP)
 	$(BIN)/python bench/bench_core.py
 	$(BIN)/python bench/bench_estimator.py
+
+# 30 minutes simulated with random manoeuvres and injected faults (a few minutes of wall time).
+soak: $(STAMP)
+	$(BIN)/python bench/soak.py --sim-s 1800 --out bench/soak_results.json
 
 clean:
 	rm -rf $(VENV) out build *.egg-info .pytest_cache .ruff_cache .hypothesis
