@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import math
 import os
+import random
 import socket
 from pathlib import Path
 
@@ -76,7 +77,8 @@ async def test_bad_bytes_and_mavlink1_are_counted_dropped_and_the_stream_goes_on
     mav1 = mavlink2.MAVLink(None, 1, 1)
     v1 = _heartbeat().pack(mav1, force_mavlink1=True)  # type: ignore[attr-defined]
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        for junk in (bytes(corrupt), os.urandom(300), b"\xfd\x09", v1, good + _pack(_heartbeat())):
+        noise = random.Random(5).randbytes(300)  # fixed: random bytes can look like a packet
+        for junk in (bytes(corrupt), noise, b"\xfd\x09", v1, good + _pack(_heartbeat())):
             s.sendto(junk, ("127.0.0.1", port))
         await asyncio.wait_for(done.wait(), 5.0)
     link.close()

@@ -67,6 +67,7 @@ class MavlinkLink:
             "rx_messages": 0,
             "rx_bad_data": 0,
             "rx_mavlink1": 0,
+            "rx_unknown": 0,
             "rx_sources_dropped": 0,
             "rx_socket_errors": 0,
             "tx_messages": 0,
@@ -128,6 +129,10 @@ class MavlinkLink:
         for msg in msgs:
             if isinstance(msg, mavlink2.MAVLink_bad_data) or msg.get_type() == "BAD_DATA":
                 self.counters["rx_bad_data"] += 1
+                continue
+            if msg.get_type().startswith("UNKNOWN_"):
+                # An id outside the dialect: no CRC extra to check it by, so it may be noise.
+                self.counters["rx_unknown"] += 1
                 continue
             buf = msg.get_msgbuf()
             if not buf or buf[0] != MAVLINK2_MAGIC:
