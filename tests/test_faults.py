@@ -207,7 +207,7 @@ async def test_link_cut_longer_than_link_timeout_stops_commanding_for_good(tmp_p
     assert f.rc == 0
 
 
-async def test_plant_restart_with_a_new_boot_time_resets_the_filter_and_tracks_the_new_vehicle() -> None:
+async def test_plant_restart_with_a_new_boot_time_resets_the_filter_and_waits_for_the_pilot() -> None:
     cfg = paper_config()
     cfg = replace(cfg, tracker=replace(cfg.tracker, retake_control=True))
     scenario = short_turn(20.0)
@@ -215,14 +215,26 @@ async def test_plant_restart_with_a_new_boot_time_resets_the_filter_and_tracks_t
     relay = FaultRelay(("127.0.0.1", 0), ("127.0.0.1", app_port(app)))
     await relay.start()
     reports = []
+
+    async def pilot_hands_back(plant: Plant) -> None:
+        """The rebooted autopilot is in its hold mode; the pilot selects OFFBOARD again."""
+        await asyncio.wait_for(_until(lambda: app.tracker.mode.value == "PILOT"), 20.0)
+        while plant.autopilot.mode != "OFFBOARD":
+            plant.autopilot.request_mode("OFFBOARD", plant.clock.t_s)  # the RC mode switch
+            k = plant.clock.step_index
+            await plant.wait_until(lambda p, k=k: p.clock.step_index > k, timeout_s=5.0)
+
     try:
-        for _ in range(2):
+        for restart in (False, True):
             plant = await start_plant(scenario, relay, "px4", lockstep=True, speedup=10.0)
             relay.plant_addr = ("127.0.0.1", plant.bound_port or 0)
+            pilot = asyncio.get_running_loop().create_task(pilot_hands_back(plant)) if restart else None
             try:
                 reports.append(await plant.run_until_done())
             finally:
                 await plant.stop()
+            if pilot is not None:
+                pilot.result()
     finally:
         app.stop.set()
         rc = await asyncio.wait_for(app_task, 10.0)
@@ -230,7 +242,8 @@ async def test_plant_restart_with_a_new_boot_time_resets_the_filter_and_tracks_t
     t = app.tracker
     assert rc == 0
     assert t.est.counters["initialised"] == 2  # the second vehicle's time went back: fresh filter
-    assert ("PILOT", "TRACK") in t.transitions  # the rebooted autopilot came up out of OFFBOARD
+    # Not in OFFBOARD after its reboot: the app stops commanding until the pilot hands back.
+    assert ("TRACK", "PILOT") in t.transitions and ("PILOT", "WAIT_TARGET") in t.transitions
     assert t.mode.value == "TRACK" and t.engaged
     assert reports[1]["offboard_fraction"] > 0.5
 
@@ -319,12 +332,9 @@ async def test_one_false_geo_detection_a_kilometre_away_is_an_outlier_and_change
 async def test_autopilot_refusing_offboard_gets_bounded_retries_and_a_clear_message(tmp_path: Path) -> None:
     cfg = paper_config()
     cfg = replace(cfg, tracker=replace(cfg.tracker, command_timeout_s=0.2))
-    refused: list[str] = []
 
     async def refuse(plant: Plant, app: App, relay: FaultRelay) -> None:
         plant.autopilot.refused_modes = {"OFFBOARD"}
-        await asyncio.wait_for(_until(lambda: app.tracker.offboard_refused), 20.0)
-        refused.extend(app.statustexts)
 
     f = await fly_relayed(short_turn(), cfg, refuse, log_dir=tmp_path)
     conn = mavutil.mavlink_connection(str(tmp_path / "mavlink.tlog"))
@@ -336,8 +346,8 @@ async def test_autopilot_refusing_offboard_gets_bounded_retries_and_a_clear_mess
         elif m.get_type() == "STATUSTEXT" and m.get_srcComponent() == cfg.vehicle.own_compid:
             notices.append(m.text)
     assert set_modes == cfg.tracker.command_retries + 1
-    assert any("request offboard failed: DENIED" in n for n in notices)
-    assert "OFFBOARD refused" in refused
+    # The app's STATUSTEXT names the result and the autopilot's own reason.
+    assert any("request offboard failed: DENIED (OFFBOARD refused)" in n for n in notices)
     assert f.report["offboard_fraction"] == 0.0
     assert f.app.tracker.mode.value == "TRACK" and f.rc == 0
 

@@ -88,7 +88,8 @@ async def test_a_second_sender_on_the_app_port_gets_nothing_and_the_autopilot_ge
     t = f.app.tracker
     assert sum(sent) > 30
     assert f.app.backend.counters()["rx_filtered_source"] >= sum(sent)  # and the plant's camera HBs
-    assert f.report["setpoints_received"] >= t.counters.control_steps  # all reached the plant
+    # All reached the plant (but the answer to its very last state, sent after it stopped).
+    assert f.report["setpoints_received"] >= t.counters.control_steps - 1
     assert violations(f.report, paper_bounds(cfg)) == []
     assert t.mode.value == "TRACK" and t.engaged
 
