@@ -73,6 +73,10 @@ class Controller(Protocol):
     """A tracking law with the law's interface (see the module docstring)."""
 
     name: str
+    # True: the law reads the target's course (psi_t, omega_t), so a course the estimator
+    # does not trust (heading_valid False) must be replaced by a stopped target. False: it
+    # only uses the velocity vector, which stays meaningful while its direction is uncertain.
+    needs_course: bool
 
     def reset(self) -> None:
         """Forget all internal state (call on engage and after a target reacquisition)."""
@@ -112,6 +116,7 @@ class PaperController:
     """
 
     name = "paper"
+    needs_course = True  # e3 = psi_t - theta_d: a wrong course steers the vehicle
 
     def __init__(self, params: law.LawParams, limit_params: limits.LimitParams | None = None) -> None:
         self.params = params

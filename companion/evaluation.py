@@ -317,7 +317,7 @@ def fly(spec: RunSpec, trace: Trace | None = None) -> RunResult:
         cmd, bearing, distance = limits.ZERO, 0.0, math.inf
         if not holding:
             tgt = known.target
-            if not known.heading_valid and spec.source != "estimator-ungated":
+            if not known.heading_valid and controller.needs_course and spec.source != "estimator-ungated":
                 tgt = replace(tgt, speed=0.0, yaw_rate=0.0)  # no course to follow yet
             out = controller.step(OwnMotion(v.north, v.east, v.yaw, v.vn, v.ve), tgt, DT_S)
             cmd = limits.Command(out.vx, out.vy, out.yaw_rate)

@@ -96,6 +96,8 @@ def apply(
     vx, vy = _scale_to(cmd.vx, cmd.vy, p.max_speed_m_s)
     r = _clamp(cmd.yaw_rate, p.max_yaw_rate_rad_s)
 
+    if not math.isfinite(yaw_change_rad):
+        yaw_change_rad = 0.0  # unknown attitude change: compare in the body frame
     if prev is not None and math.isfinite(dt_s) and dt_s > 0.0:
         # The previous command in the current body frame: rotate by -yaw_change.
         c, s = math.cos(yaw_change_rad), math.sin(yaw_change_rad)
@@ -106,6 +108,8 @@ def apply(
         r = prev.yaw_rate + _clamp(r - prev.yaw_rate, p.max_yaw_accel_rad_s2 * dt_s)
         r = _clamp(r, p.max_yaw_rate_rad_s)
 
+    if not math.isfinite(bearing_body_rad):
+        return ZERO  # no idea where the target is: do not move
     if math.isfinite(distance_m) and distance_m < p.min_distance_m:
         # Remove any velocity component toward the target (safety before smoothness).
         ux, uy = math.cos(bearing_body_rad), math.sin(bearing_body_rad)

@@ -429,7 +429,7 @@ class Tracker:
             lp.ve_m_s,
         )
         target = est.target if est is not None else None
-        if target is not None and est is not None and not est.heading_valid:
+        if target is not None and est is not None and not est.heading_valid and self.controller.needs_course:
             target = replace(target, speed=0.0, yaw_rate=0.0)  # no course to follow yet
         ctl: ControlOutput | None = None
         cmd = limits.ZERO

@@ -225,6 +225,7 @@ class ArduPilotFollow:
     """FOLLOW mode with FOLL_OFS_TYPE = 1, offset R behind the lead, FOLL_YAW_BEHAVE = 1."""
 
     name = "ardupilot-follow"
+    needs_course = False  # feeds forward the target velocity, meaningful while its course is not
 
     def __init__(self, params: ArduPilotFollowParams) -> None:
         self.p = params

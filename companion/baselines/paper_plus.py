@@ -60,6 +60,7 @@ class PaperPlus:
     """The paper's law flown with R_eff (relieved_distance) instead of R."""
 
     name = "paper-plus"
+    needs_course = True  # e3 = psi_t - theta_d: a wrong course steers the vehicle
 
     def __init__(
         self,

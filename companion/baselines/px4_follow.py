@@ -217,6 +217,7 @@ class Px4Follow:
     """Follow Target from FLW_TGT_FA = 180 deg at FLW_TGT_DST, yaw to the target."""
 
     name = "px4-follow"
+    needs_course = False  # feeds forward the target velocity, meaningful while its course is not
 
     def __init__(self, params: Px4FollowParams) -> None:
         self.p = params
