@@ -567,10 +567,12 @@ class Plant:
                 )
             ]
         if name == "SYS_STATUS":
+            ready = ap.prearm_ready_s is not None and self.clock.t_s >= ap.prearm_ready_s
+            health = _SENSORS | (mavlink.MAV_SYS_STATUS_PREARM_CHECK if ready else 0)
             return [
                 (
                     COMPID_AUTOPILOT,
-                    mav.sys_status_encode(_SENSORS, _SENSORS, _SENSORS, 200, 16200, -1, 90, 0, 0, 0, 0, 0, 0),
+                    mav.sys_status_encode(_SENSORS, _SENSORS, health, 200, 16200, -1, 90, 0, 0, 0, 0, 0, 0),
                 )
             ]
         if name == "EXTENDED_SYS_STATE":

@@ -96,6 +96,7 @@ class Autopilot(ABC):
     arm_failed_result: int = mavlink.MAV_RESULT_DENIED
     acks_set_mode: bool = False  # whether a SET_MODE message gets a COMMAND_ACK
     flight_sw_version: int  # AUTOPILOT_VERSION: major << 24 | minor << 16 | patch << 8 | type
+    prearm_ready_s: float | None = None  # plant time when SYS_STATUS reports PREARM_CHECK healthy
     extra_streams_s: dict[str, float] = {}  # noqa: RUF012 (class constant) flavour's own streams, s
 
     def __init__(self, vehicle: VehicleModel, home_alt_amsl_m: float, ground_down_m: float = 0.0) -> None:

@@ -74,6 +74,7 @@ class Px4(Autopilot):
         "OFFBOARD": Behaviour.FOLLOW,
     }
     stream_gap_s = COM_OF_LOSS_T_S
+    prearm_ready_s = 7.0  # PX4 1.14 SITL set the PREARM_CHECK health bit 7 s after boot
 
     def custom_mode(self) -> int:
         main, sub = MODES[self.mode]
