@@ -11,7 +11,6 @@ import socket
 from typing import Any
 
 os.environ["MAVLINK20"] = "1"
-import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from test_faults import (
     App,
@@ -94,23 +93,24 @@ async def test_a_second_sender_on_the_app_port_gets_nothing_and_the_autopilot_ge
     assert t.mode.value == "TRACK" and t.engaged
 
 
-@pytest.mark.xfail(
-    strict=True, reason="app: any autopilot-id HEARTBEAT re-points the udpin peer (fix pending)"
-)
 async def test_a_spoofed_autopilot_heartbeat_from_another_address_does_not_divert_the_setpoints() -> None:
     cfg = paper_config()
     spoof = Stranger(1, 1)  # claims to be the autopilot, from the wrong address
     hb = spoof.mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 4)
 
+    sent: list[int] = []
+
     async def hook(plant: Plant, app: App, relay: FaultRelay) -> None:
-        await stray_traffic(spoof, plant, app, [hb], [])
+        await stray_traffic(spoof, plant, app, [hb], sent)
 
     try:
-        # A diverted stream leaves lockstep steps unanswered: keep their wait short.
+        # A diverted stream would leave lockstep steps unanswered: keep their wait short.
         f = await fly_relayed(short_turn(), cfg, hook, answer_timeout_s=0.005)
         assert spoof.received() == 0
     finally:
         spoof.close()
+    counters = f.app.backend.counters()
+    assert counters["rx_wrong_address"] >= 2 * len(sent)  # its HEARTBEATs and its states
     assert violations(f.report, paper_bounds(cfg)) == []
     assert f.app.tracker.mode.value == "TRACK"
 

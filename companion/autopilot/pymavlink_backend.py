@@ -4,7 +4,8 @@ decoding, source filtering, COMMAND_LONG with ACK and bounded retry, HEARTBEAT a
 Filtering: vehicle messages only from the configured autopilot sysid/compid; detections
 on the vehicle link only from the allowed camera compids (gimbal attitude also from the
 autopilot and the gimbal device, 154); on a dedicated --detections link from anyone. On a
-udpin link we answer only the autopilot's address, learned from its HEARTBEAT.
+udpin link we answer only the autopilot's address, learned from its first HEARTBEAT and kept
+(see _from_peer); autopilot messages from any other address are dropped and counted.
 """
 
 from __future__ import annotations
@@ -87,6 +88,8 @@ class PymavlinkBackend:
         self.decoder = Decoder()
         self.on_event: OnEvent = lambda e, w: None
         self.filtered = 0
+        self.wrong_address = 0  # autopilot ids from an address that is not the autopilot's
+        self._peer_heartbeat_s = -math.inf
         self.last_statustext = ""
         self._acks: dict[int, asyncio.Queue[int]] = {}
         self._tasks: list[asyncio.Task[None]] = []
@@ -99,17 +102,34 @@ class PymavlinkBackend:
         vc = self.cfg.vehicle
         return msg.get_srcSystem() == vc.sysid and msg.get_srcComponent() == vc.compid
 
+    def _from_peer(self, addr: Address, heartbeat: bool) -> bool:
+        """Whether a message with the autopilot's ids came from the autopilot's address.
+
+        A udpin link learns that address from the first autopilot HEARTBEAT and keeps it: the
+        ids are easy to spoof, so a HEARTBEAT from elsewhere must not divert the setpoints.
+        Only after link_timeout_s without a HEARTBEAT from it may another address take over
+        (the autopilot restarted on a new port)."""
+        now = time.monotonic()
+        if addr != self.vehicle.peer:
+            if not heartbeat or now - self._peer_heartbeat_s <= self.cfg.tracker.link_timeout_s:
+                return False
+            self.vehicle.set_peer(addr)
+        if heartbeat:
+            self._peer_heartbeat_s = now
+        return True
+
     def _on_vehicle_msg(self, msg: Any, addr: Address) -> None:
         t = msg.get_type()
         if t in VEHICLE_TYPES:
             if not self._from_autopilot(msg):
                 self.filtered += 1
                 return
-            if t == "HEARTBEAT":
-                self.vehicle.set_peer(addr)
-                if not self._streams_requested:
-                    self._streams_requested = True
-                    self._spawn(self._request_streams())
+            if not self._from_peer(addr, t == "HEARTBEAT"):
+                self.wrong_address += 1
+                return
+            if t == "HEARTBEAT" and not self._streams_requested:
+                self._streams_requested = True
+                self._spawn(self._request_streams())
         elif t in DETECTION_TYPES:
             src_c = msg.get_srcComponent()
             allowed = set(self.cfg.camera.compids)
@@ -294,5 +314,6 @@ class PymavlinkBackend:
         if self.det_link is not None:
             out |= {f"detections_{k}": v for k, v in self.det_link.counters.items()}
         out["rx_filtered_source"] = self.filtered
+        out["rx_wrong_address"] = self.wrong_address
         out |= {f"decode_{k}": v for k, v in self.decoder.counters.items()}
         return out
