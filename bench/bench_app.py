@@ -1,0 +1,352 @@
+"""The app's speed budget (issue 6 item 4), and the summary table of `make bench`.
+
+Measured here, each in one run on this machine:
+
+- per backend (pymavlink, mavsdk): the app as its own process (`companion run --engage`)
+  against the plant in this process at real time (speed-up 1, 50 Hz states), for WINDOW_S of
+  wall time once the app has engaged OFFBOARD and settled:
+  * state-to-setpoint latency: the plant's clock stamps (time.perf_counter) each
+    LOCAL_POSITION_NED it sends and each SET_POSITION_TARGET_LOCAL_NED it parses. pymavlink:
+    by stamp (the setpoint's time_boot_ms is its state's, the lockstep contract). MAVSDK stamps
+    setpoints with its own clock and re-sends the last one at 20 Hz, so for it: by arrival
+    order, the first setpoint with new content after each state (a re-send repeats the
+    previous content). Both methods are given for pymavlink, as a check of the second;
+  * setpoint interval: between consecutive setpoints as the plant received them (re-sends and
+    the app's watchdog setpoints included: that is what the autopilot sees);
+  * CPU: the app's user + system time (psutil, all its threads) over the window's wall time,
+    in % of one core; RSS: the largest of the samples taken every RSS_SAMPLE_S.
+- lockstep speed-up: `companion demo`'s run (its scenario, config and logs, plant and app in
+  one process, lockstep): simulated time / wall time.
+- law, limits, estimator: read from what bench_core.py and bench_estimator.py wrote before.
+
+Run: `make bench` (all of it), or `.venv/bin/python bench/bench_app.py [--window-s 60]` after
+bench_core.py and bench_estimator.py. Merges its keys into bench/results.json and prints one
+table: goal, measured, pass/fail. The machine may be shared: the load is recorded next to the
+numbers (``machine_load``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import itertools
+import json
+import os
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+os.environ["MAVLINK20"] = "1"
+import numpy as np
+import psutil
+
+# bench/soak.py (a sibling script) writes the app's config for a plant scenario
+from soak import app_config_text, free_udp_port
+
+from companion.cmd_demo import DEFAULT_SCENARIO, PAPER_CONFIG, find_scenario, fly
+from companion.config import load_config
+from sim_bridge import Plant, PlantConfig, Scenario, load_scenario
+from sim_bridge.autopilot import SetpointIn
+from sim_bridge.clock import PlantClock
+from sim_bridge.target import Segment
+
+BENCH = Path(__file__).resolve().parent
+RESULTS = BENCH / "results.json"
+ESTIMATOR_RESULTS = BENCH / "estimator_results.json"
+BACKENDS = ("pymavlink", "mavsdk")
+WINDOW_S = 60.0
+STILL_S = 10.0  # plant time the target waits for the app to start and engage
+SETTLE_S = 3.0  # plant time after OFFBOARD before the window opens: bring-up transients out
+ENGAGE_TIMEOUT_S = 60.0  # wall time for the app to start, find the plant and engage
+RSS_SAMPLE_S = 5.0
+# Goals: issue 2 (law, limits), issue 3 (estimator, default model), issue 6 item 4 (the rest).
+LAW_US_MAX = 20.0
+LIMITS_US_MAX = 20.0
+ESTIMATOR_US_MAX = 300.0
+LATENCY_P99_MS_MAX = 2.0
+CPU_PERCENT_MAX = 10.0
+LOCKSTEP_SPEEDUP_MIN = 20.0
+PI_SLOWDOWN = 4.0  # a Raspberry Pi has about a quarter of this machine's speed per core
+
+
+class StampingClock(PlantClock):
+    """The plant's clock, also keeping the wall time of each state sent and setpoint parsed.
+
+    The plant calls state_sent just before it packs LOCAL_POSITION_NED and setpoint_stamp after
+    it parsed and handled a setpoint, so both stamps are the plant's side of the wire.
+    """
+
+    def __init__(self, base: PlantClock) -> None:
+        super().__init__(base.dt_s, base.speedup, base.answer_timeout_s, base.start_timeout_s)
+        self.recording = False
+        self.states: list[tuple[float, int]] = []  # (perf_counter s, time_boot_ms)
+        self.setpoints: list[tuple[float, int, tuple[float, ...]]] = []  # (s, time_boot_ms, content)
+        self.last_content: tuple[float, ...] = ()
+
+    def state_sent(self, time_boot_ms: int) -> None:
+        super().state_sent(time_boot_ms)
+        if self.recording:
+            self.states.append((time.perf_counter(), time_boot_ms))
+
+    def setpoint_stamp(self, time_boot_ms: int) -> None:
+        if self.recording:
+            self.setpoints.append((time.perf_counter(), time_boot_ms, self.last_content))
+        super().setpoint_stamp(time_boot_ms)
+
+
+def watch_setpoint_content(plant: Plant, clock: StampingClock) -> None:
+    """Let the clock see each setpoint's velocity and yaw rate (the plant hands the autopilot
+    the setpoint just before it tells the clock its stamp)."""
+    offer = plant.autopilot.offer_setpoint
+
+    def offer_and_note(sp: SetpointIn, t_s: float) -> str | None:
+        clock.last_content = (sp.vx, sp.vy, sp.vz, sp.yaw_rate)
+        return offer(sp, t_s)
+
+    plant.autopilot.offer_setpoint = offer_and_note  # type: ignore[method-assign]
+
+
+def percentiles_ms(values_s: list[float]) -> dict[str, float | None]:
+    if not values_s:
+        return {"p50": None, "p99": None, "max": None, "n": 0}
+    a = 1000.0 * np.asarray(values_s)
+    return {
+        "p50": round(float(np.percentile(a, 50)), 3),
+        "p99": round(float(np.percentile(a, 99)), 3),
+        "max": round(float(a.max()), 3),
+        "n": len(a),
+    }
+
+
+def latency_by_stamp_s(clock: StampingClock) -> list[float]:
+    """Each state to the first setpoint stamped with its time_boot_ms."""
+    sent = {ms: t for t, ms in clock.states}
+    out = []
+    for t, ms, _ in clock.setpoints:
+        t_state = sent.pop(ms, None)
+        if t_state is not None:
+            out.append(t - t_state)
+    return out
+
+
+def latency_by_order_s(clock: StampingClock) -> list[float]:
+    """Each state to the first setpoint with new content that arrived after it and before the
+    next state (none: the state went unanswered)."""
+    out = []
+    sp = clock.setpoints
+    j = 0
+    previous: tuple[float, ...] = ()
+    states = [t for t, _ in clock.states] + [float("inf")]
+    for t_state, t_next in itertools.pairwise(states):
+        while j < len(sp) and sp[j][0] < t_state:
+            previous = sp[j][2]
+            j += 1
+        while j < len(sp) and sp[j][0] < t_next:
+            t, _, content = sp[j]
+            j += 1
+            new = content != previous
+            previous = content
+            if new:
+                out.append(t - t_state)
+                break
+    return out
+
+
+def waiting_target(scenario: Scenario) -> Scenario:
+    """The scenario with the target standing still for STILL_S first: at real time the plant
+    does not wait for the app to start, and a moving target would leave the camera's view."""
+    target = replace(scenario.target, speed=0.0, segments=(Segment(STILL_S, 0.0), *scenario.target.segments))
+    return replace(scenario, target=target)
+
+
+async def fly_app_process(backend: str, window_s: float, work: Path) -> dict[str, Any]:
+    """The app in its own process against the real-time plant; the window's measurements."""
+    scenario = waiting_target(load_scenario(find_scenario(DEFAULT_SCENARIO)))
+    work.mkdir(parents=True, exist_ok=True)
+    cfg = work / "app.toml"
+    cfg.write_text(app_config_text(scenario), encoding="utf-8")
+    port = free_udp_port()
+    cmd = [sys.executable, "-m", "companion.cli", "run", "--config", str(cfg), "--autopilot", "px4",
+           "--connect", f"udpin://127.0.0.1:{port}", "--engage", "--backend", backend]  # fmt: skip
+    log = (work / f"app-{backend}.log").open("wb")
+    proc = await asyncio.create_subprocess_exec(*cmd, stdout=log, stderr=log)
+    app = psutil.Process(proc.pid)
+    plant = Plant(
+        scenario,
+        PlantConfig(
+            autopilot="px4",
+            listen="udp:127.0.0.1:0",
+            out=(f"127.0.0.1:{port}",),
+            speedup=1.0,
+            start_airborne=True,
+            duration_s=ENGAGE_TIMEOUT_S + SETTLE_S + window_s + 10.0,  # ended by us after the window
+        ),
+    )
+    clock = StampingClock(plant.clock)
+    plant.clock = clock
+    watch_setpoint_content(plant, clock)
+    await plant.start()
+    flight = asyncio.get_running_loop().create_task(plant.run_until_done())
+    try:
+        await plant.wait_until(lambda p: p.autopilot.in_offboard, ENGAGE_TIMEOUT_S)
+        t0 = plant.clock.t_s + SETTLE_S
+        await plant.wait_until(lambda p: p.clock.t_s >= t0, 2.0 * SETTLE_S)
+        clock.recording = True
+        cpu0, wall0 = app.cpu_times(), time.perf_counter()
+        psutil.cpu_percent()  # the machine's load is measured from here
+        rss_mb = []
+        left_offboard = False
+        for k in range(1, int(window_s / RSS_SAMPLE_S) + 1):
+            t_k = t0 + min(k * RSS_SAMPLE_S, window_s)
+            await plant.wait_until(lambda p, t_k=t_k: p.clock.t_s >= t_k, 2.0 * RSS_SAMPLE_S)
+            rss_mb.append(app.memory_info().rss / 2**20)
+            left_offboard |= not plant.autopilot.in_offboard
+        cpu1, wall1 = app.cpu_times(), time.perf_counter()
+        clock.recording = False
+        machine_percent = psutil.cpu_percent()
+    finally:
+        flight.cancel()
+        if proc.returncode is None:
+            proc.terminate()  # SIGTERM: the app's orderly shutdown
+        rc = await asyncio.wait_for(proc.wait(), 30.0)
+        await plant.stop()
+        log.close()
+    busy_s = (cpu1.user - cpu0.user) + (cpu1.system - cpu0.system)
+    wall_s = wall1 - wall0
+    stamps = [t for t, _, _ in clock.setpoints]
+    by_stamp = latency_by_stamp_s(clock)
+    by_order = latency_by_order_s(clock)
+    return {
+        "window_s": round(wall_s, 2),
+        "states": len(clock.states),
+        "setpoints": len(clock.setpoints),
+        "answered_by_stamp": len(by_stamp),
+        "answered_by_order": len(by_order),
+        "latency_by_stamp_ms": percentiles_ms(by_stamp),
+        "latency_by_order_ms": percentiles_ms(by_order),
+        "setpoint_interval_ms": percentiles_ms(np.diff(stamps).tolist()),
+        "cpu_percent": round(100.0 * busy_s / wall_s, 2),
+        "rss_mb": round(max(rss_mb), 1),
+        "offboard_throughout": not left_offboard,
+        "refused_setpoints": dict(plant.refused),
+        "app_exit_code": rc,
+        "machine_busy_percent_of_2_cores": machine_percent,  # everything running, this bench too
+    }
+
+
+async def lockstep_speedup(work: Path) -> dict[str, Any]:
+    """`companion demo` without its figures: sim time / wall time in lockstep."""
+    cfg = load_config(PAPER_CONFIG)
+    scenario = load_scenario(find_scenario(DEFAULT_SCENARIO))
+    cfg = replace(cfg, law=replace(cfg.law, R=scenario.R))
+    work.mkdir(parents=True, exist_ok=True)
+    flight = await fly(scenario, cfg, "px4", lockstep=True, log_dir=work)
+    wall = flight.report["wall"]
+    return {
+        "scenario": scenario.name,
+        "sim_s": flight.report["duration_s"],
+        "wall_s": wall["elapsed_s"],
+        "speedup": wall["speedup_achieved"],
+        "lockstep_timeouts": wall["lockstep_timeouts"],
+    }
+
+
+def estimator_us() -> dict[str, float]:
+    """Median update cost per model from bench_estimator.py's results (run it first)."""
+    if not ESTIMATOR_RESULTS.exists():
+        raise SystemExit(f"{ESTIMATOR_RESULTS} missing: run bench/bench_estimator.py first")
+    r = json.loads(ESTIMATOR_RESULTS.read_text())
+    return {m: round(r[m]["cost"]["update_median_us"], 1) for m in ("ctrv", "imm")}
+
+
+def table(r: dict[str, Any]) -> list[tuple[str, str, str, str]]:
+    """(what, goal, measured, pass/fail) rows."""
+
+    def row(what: str, value: float | None, unit: str, goal: float | None = None, less: bool = True):
+        shown = "n/a" if value is None else f"{value:g} {unit}"
+        if goal is None:
+            return (what, "-", shown, "-")
+        ok = value is not None and (value < goal if less else value >= goal)
+        return (what, f"{'<' if less else '>='} {goal:g} {unit}", shown, "pass" if ok else "FAIL")
+
+    rows = [
+        row("law.compute per call", r.get("law_us"), "us", LAW_US_MAX),
+        row("limits.apply per call", r.get("limits_us"), "us", LIMITS_US_MAX),
+        row("estimator update, imm (default)", r["estimator_us"]["imm"], "us", ESTIMATOR_US_MAX),
+        row("estimator update, ctrv", r["estimator_us"]["ctrv"], "us"),
+    ]
+    for b in BACKENDS:
+        lat = r["latency_ms"][b]
+        rows.append(row(f"state->setpoint p50, {b}", lat["p50"], "ms"))
+        rows.append(row(f"state->setpoint p99, {b}", lat["p99"], "ms", LATENCY_P99_MS_MAX))
+    si = r["setpoint_interval_ms"]
+    rows.append(row("setpoint interval p50 (pymavlink)", si["p50"], "ms"))
+    rows.append(row("setpoint interval p99 (pymavlink)", si["p99"], "ms"))
+    for b in BACKENDS:
+        cpu = r["app_runs"][b]["cpu_percent"]
+        rows.append(row(f"app CPU at 50 Hz, {b}", cpu, "% core", CPU_PERCENT_MAX))
+        rows.append(row(f"  x{PI_SLOWDOWN:g}: Raspberry Pi estimate", round(PI_SLOWDOWN * cpu, 1), "% core"))
+        rows.append(row(f"app RSS, {b}", r["app_runs"][b]["rss_mb"], "MB"))
+    rows.append(row("lockstep speed-up (demo)", r["lockstep_speedup"], "x", LOCKSTEP_SPEEDUP_MIN, less=False))
+    return rows
+
+
+def print_table(r: dict[str, Any]) -> None:
+    rows = [("what", "goal", "measured", "result"), *table(r)]
+    widths = [max(len(row[i]) for row in rows) for i in range(4)]
+    for row in rows:
+        print("  ".join(cell.ljust(w) for cell, w in zip(row, widths, strict=True)))
+    load = r["machine_load"]
+    print(f"\nmachine: {r.get('machine', '?')}; load average before/after {load['loadavg_before']} / "
+          f"{load['loadavg_after']} (other processes were running: numbers under load)")  # fmt: skip
+
+
+async def measure(window_s: float, work: Path) -> dict[str, Any]:
+    runs = {b: await fly_app_process(b, window_s, work / b) for b in BACKENDS}
+    lockstep = await lockstep_speedup(work / "lockstep")
+    return {"app_runs": runs, "lockstep": lockstep}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--window-s", type=float, default=WINDOW_S, help="measured wall time per backend")
+    p.add_argument("--work", default="out/bench", help="the app's config and logs (default out/bench)")
+    args = p.parse_args(argv)
+    est = estimator_us()
+    loadavg_before = [round(x, 2) for x in os.getloadavg()]
+    m = asyncio.run(measure(args.window_s, Path(args.work)))
+    runs = m["app_runs"]
+    results = json.loads(RESULTS.read_text()) if RESULTS.exists() else {}
+    results.update(
+        {
+            "estimator_us": est,
+            "latency_ms": {
+                "pymavlink": _p50_p99(runs["pymavlink"]["latency_by_stamp_ms"]),
+                "mavsdk": _p50_p99(runs["mavsdk"]["latency_by_order_ms"]),
+            },
+            "setpoint_interval_ms": _p50_p99(runs["pymavlink"]["setpoint_interval_ms"]),
+            "cpu_percent_at_50hz": runs["pymavlink"]["cpu_percent"],
+            "rss_mb": runs["pymavlink"]["rss_mb"],
+            "lockstep_speedup": m["lockstep"]["speedup"],
+            "app_runs": runs,
+            "lockstep": m["lockstep"],
+            "machine_load": {
+                "loadavg_before": loadavg_before,
+                "loadavg_after": [round(x, 2) for x in os.getloadavg()],
+                "cores": psutil.cpu_count(),
+            },
+        }
+    )
+    RESULTS.write_text(json.dumps(results, indent=2, sort_keys=True) + "\n")
+    print_table(results)
+    return 0 if all(row[3] != "FAIL" for row in table(results)) else 1
+
+
+def _p50_p99(d: dict[str, Any]) -> dict[str, float | None]:
+    return {"p50": d["p50"], "p99": d["p99"]}
+
+
+if __name__ == "__main__":
+    sys.exit(main())
