@@ -5,7 +5,8 @@ one wall-clock timer at setpoint_rate_hz for the watchdog and the link timeout, 
 backend's 1 Hz HEARTBEAT. The control step itself runs inside the tracker on each new
 LOCAL_POSITION_NED. Commands that wait for an ACK run as tasks so the stream never stalls.
 SIGINT/SIGTERM: the tracker's shutdown actions (zero setpoint, hold mode if in control),
-then exit 0.
+then exit 0. A vehicle link whose stream ends (serial device unplugged, TCP closed) stops the
+app the same way and run() raises RuntimeFailure naming it (exit 1).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from typing import Any
 from companion import tracker as tr
 from companion.autopilot import events as ev
 from companion.autopilot.backend import Backend
+from companion.errors import RuntimeFailure
 from companion.telemetry import Telemetry
 
 log = logging.getLogger("companion")
@@ -61,6 +63,7 @@ class App:
         self._tasks: set[asyncio.Task[Any]] = set()
         self._mode_tasks: set[asyncio.Task[Any]] = set()
         self.closing = False
+        self.link_failure: str | None = None  # the vehicle link ended for good: run() raises it
 
     # ---- events --------------------------------------------------------------------
 
@@ -92,6 +95,10 @@ class App:
                 )
             case ev.StatusText():
                 log.info("autopilot: %s", e.text)
+            case ev.LinkClosed():
+                log.error("%s", e.text)
+                self.link_failure = e.text
+                self.stop.set()
             case ev.CommandAck():
                 pass
         self.state_changed.set()
@@ -245,7 +252,7 @@ class App:
             timer.cancel()
             self.execute(self.tracker.shutdown(), time.monotonic())
             holds = [t for t in self._mode_tasks if not t.done()]
-            if holds:
+            if holds and self.link_failure is None:  # nobody can answer on a dead link
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(asyncio.gather(*holds), SHUTDOWN_TIMEOUT_S)
             for task in list(self._tasks):
@@ -261,4 +268,6 @@ class App:
             for sig in (signal.SIGINT, signal.SIGTERM):
                 with contextlib.suppress(NotImplementedError, RuntimeError):
                     loop.remove_signal_handler(sig)
+        if self.link_failure is not None:
+            raise RuntimeFailure(self.link_failure)
         return rc

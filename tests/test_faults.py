@@ -359,7 +359,6 @@ def test_a_missing_serial_device_is_one_line_and_exit_1(capsys: pytest.CaptureFi
     assert err.count("\n") == 1 and "/dev/companion-no-such-tty" in err and "cannot open" in err
 
 
-@pytest.mark.xfail(strict=True, reason="app: a serial device that goes away is not noticed (fix pending)")
 async def test_a_serial_device_unplugged_mid_flight_ends_the_app_with_one_line_and_exit_1() -> None:
     master, slave = os.openpty()  # the pty's slave is the "USB serial adapter"
     dev = os.ttyname(slave)

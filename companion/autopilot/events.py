@@ -108,6 +108,13 @@ class CommandAck:
     result: int
 
 
+@dataclass(frozen=True, slots=True)
+class LinkClosed:
+    """The vehicle link's stream ended (serial device unplugged, TCP closed): it cannot return."""
+
+    text: str
+
+
 Event = (
     Heartbeat
     | LocalPosition
@@ -120,4 +127,5 @@ Event = (
     | ArmReadiness
     | StatusText
     | CommandAck
+    | LinkClosed
 )

@@ -78,7 +78,7 @@ class PymavlinkBackend:
         self.tlog = TlogWriter(log_dir / "mavlink.tlog") if log_dir is not None else None
         vc = cfg.vehicle
         self.vehicle = MavlinkLink(
-            parse_url(connect), vc.own_sysid, vc.own_compid, self._on_vehicle_msg, self.tlog
+            parse_url(connect), vc.own_sysid, vc.own_compid, self._on_vehicle_msg, self.tlog, self._on_lost
         )
         self.det_link = (
             MavlinkLink(parse_url(detections_url), vc.own_sysid, vc.own_compid, self._on_det_msg, self.tlog)
@@ -141,6 +141,9 @@ class PymavlinkBackend:
         else:
             return
         self._deliver(msg)
+
+    def _on_lost(self, text: str) -> None:
+        self.on_event(ev.LinkClosed(text), time.monotonic())
 
     def _on_det_msg(self, msg: Any, addr: Address) -> None:
         if msg.get_type() in DETECTION_TYPES:

@@ -54,9 +54,11 @@ class MavlinkLink:
         own_compid: int,
         on_message: OnMessage,
         tlog: TlogWriter | None = None,
+        on_lost: Callable[[str], None] | None = None,
     ) -> None:
         self.endpoint = endpoint
         self.on_message = on_message
+        self.on_lost = on_lost  # a stream (serial, TCP) ended: called once with why
         self.tlog = tlog
         self.mav = mavlink2.MAVLink(_Sink(self), own_sysid, own_compid)
         self._parsers: dict[Address, mavlink2.MAVLink] = {}  # stream links: one per source
@@ -102,7 +104,12 @@ class MavlinkLink:
         self.counters["rx_socket_errors"] += 1
 
     def _on_lost(self) -> None:
+        if self.closed:
+            return  # our own close()
         self.closed = True
+        if self.on_lost is not None:
+            what = "device lost" if self.endpoint.kind == "serial" else "connection lost"
+            self.on_lost(f"{self.endpoint}: {what}")
 
     def _on_data(self, data: bytes, addr: Address) -> None:
         if self._datagrams:

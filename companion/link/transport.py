@@ -100,12 +100,20 @@ class TcpTransport(Transport):
 
 
 class SerialTransport(Transport):
-    """A serial device in raw mode, read through the loop's add_reader."""
+    """A serial device in raw mode, read through the loop's add_reader.
 
-    def __init__(self, loop: asyncio.AbstractEventLoop, fd: int, on_data: OnData) -> None:
+    A device that goes away (USB adapter unplugged) reads as an error (EIO) or end of file:
+    the reader is removed at once (a readable-forever descriptor would spin the loop) and
+    on_lost is called."""
+
+    def __init__(
+        self, loop: asyncio.AbstractEventLoop, fd: int, on_data: OnData, on_lost: Callable[[], None]
+    ) -> None:
         self._loop = loop
         self._fd = fd
         self._on_data = on_data
+        self._on_lost = on_lost
+        self.lost = False
         self.peer = ("serial", fd)
         loop.add_reader(fd, self._readable)
 
@@ -114,18 +122,35 @@ class SerialTransport(Transport):
             data = os.read(self._fd, 4096)
         except BlockingIOError:
             return
+        except OSError:
+            data = b""
         if data:
             self._on_data(data, self.peer)
+        else:
+            self._lose()
+
+    def _lose(self) -> None:
+        if not self.lost:
+            self.lost = True
+            self._loop.remove_reader(self._fd)
+            self._on_lost()
 
     def send(self, data: bytes) -> bool:
+        if self.lost:
+            return False
         try:
             os.write(self._fd, data)
         except BlockingIOError:
             return False  # the UART is full: a setpoint dropped now is replaced in 20 ms
+        except OSError:
+            self._lose()
+            return False
         return True
 
     def close(self) -> None:
-        self._loop.remove_reader(self._fd)
+        if not self.lost:
+            self._loop.remove_reader(self._fd)
+        self.lost = True
         os.close(self._fd)
 
 
@@ -162,6 +187,6 @@ async def open_transport(
         attrs = termios.tcgetattr(fd)
         attrs[4] = attrs[5] = speed
         termios.tcsetattr(fd, termios.TCSANOW, attrs)
-        return SerialTransport(loop, fd, on_data)
+        return SerialTransport(loop, fd, on_data, on_lost)
     except OSError as exc:
         raise RuntimeFailure(f"{ep}: cannot open ({exc.strerror or exc})") from None
