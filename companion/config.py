@@ -172,7 +172,12 @@ class _Section:
     def done(self) -> None:
         unknown = sorted(set(self.data) - self.used)
         if unknown:
-            raise self._err(unknown[0], self.data[unknown[0]], "no such key (see configs/default.toml)")
+            keys = ", ".join(sorted(self.used))
+            raise self._err(
+                unknown[0],
+                self.data[unknown[0]],
+                f"no such key (see configs/default.toml); [{self.name}] has {keys}",
+            )
 
 
 SECTIONS = ("vehicle", "law", "limits", "estimator", "camera", "tracker", "telemetry")

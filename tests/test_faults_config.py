@@ -46,9 +46,6 @@ def test_bad_toml_is_exit_2_with_the_file_and_the_line(tmp_path: Path) -> None:
     assert_one_line(err, "bad.toml: not valid TOML", "line 2")
 
 
-@pytest.mark.xfail(
-    strict=True, reason="app: an unknown key's message does not list the section's keys (fix pending)"
-)
 def test_unknown_key_is_exit_2_naming_it_and_the_keys_allowed(tmp_path: Path) -> None:
     rc, err = run_with(tmp_path, "[tracker]\nsetpoint_hz = 50\n")
     assert rc == 2
