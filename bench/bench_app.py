@@ -29,8 +29,9 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import itertools
+import bisect
 import json
+import math
 import os
 import sys
 import time
@@ -132,25 +133,16 @@ def latency_by_stamp_s(clock: StampingClock) -> list[float]:
 
 
 def latency_by_order_s(clock: StampingClock) -> list[float]:
-    """Each state to the first setpoint with new content that arrived after it and before the
-    next state (none: the state went unanswered)."""
-    out = []
+    """Each state to the first setpoint after it whose content differs from the setpoint before
+    (a re-send or a watchdog setpoint repeats it). A late answer is still found after the next
+    state has gone out; that next state is then matched to the same setpoint."""
     sp = clock.setpoints
-    j = 0
-    previous: tuple[float, ...] = ()
-    states = [t for t, _ in clock.states] + [float("inf")]
-    for t_state, t_next in itertools.pairwise(states):
-        while j < len(sp) and sp[j][0] < t_state:
-            previous = sp[j][2]
-            j += 1
-        while j < len(sp) and sp[j][0] < t_next:
-            t, _, content = sp[j]
-            j += 1
-            new = content != previous
-            previous = content
-            if new:
-                out.append(t - t_state)
-                break
+    fresh = [sp[i][0] for i in range(len(sp)) if i == 0 or sp[i][2] != sp[i - 1][2]]
+    out = []
+    for t_state, _ in clock.states:
+        i = bisect.bisect_right(fresh, t_state)
+        if i < len(fresh):
+            out.append(fresh[i] - t_state)
     return out
 
 
@@ -161,8 +153,22 @@ def waiting_target(scenario: Scenario) -> Scenario:
     return replace(scenario, target=target)
 
 
-async def fly_app_process(backend: str, window_s: float, work: Path) -> dict[str, Any]:
-    """The app in its own process against the real-time plant; the window's measurements."""
+def plant_lag_s(clock: StampingClock) -> list[float]:
+    """How late each state left against the plant's own schedule (real time): a plant that
+    was not scheduled in time (a busy machine) shows here, not in the app's latency."""
+    if not clock.states:
+        return []
+    t_first, ms_first = clock.states[0]
+    behind = [t - t_first - 1e-3 * (ms - ms_first) for t, ms in clock.states]
+    early = min(behind)
+    return [b - early for b in behind]
+
+
+async def fly_app_process(
+    backend: str, window_s: float, work: Path, lockstep: bool = False
+) -> dict[str, Any]:
+    """The app in its own process against the plant at real time (or in lockstep); the
+    measurements over window_s of plant time."""
     scenario = waiting_target(load_scenario(find_scenario(DEFAULT_SCENARIO)))
     work.mkdir(parents=True, exist_ok=True)
     cfg = work / "app.toml"
@@ -180,6 +186,7 @@ async def fly_app_process(backend: str, window_s: float, work: Path) -> dict[str
             listen="udp:127.0.0.1:0",
             out=(f"127.0.0.1:{port}",),
             speedup=1.0,
+            lockstep=lockstep,
             start_airborne=True,
             duration_s=ENGAGE_TIMEOUT_S + SETTLE_S + window_s + 10.0,  # ended by us after the window
         ),
@@ -198,13 +205,14 @@ async def fly_app_process(backend: str, window_s: float, work: Path) -> dict[str
         psutil.cpu_percent()  # the machine's load is measured from here
         rss_mb = []
         left_offboard = False
-        for k in range(1, int(window_s / RSS_SAMPLE_S) + 1):
+        for k in range(1, math.ceil(window_s / RSS_SAMPLE_S) + 1):
             t_k = t0 + min(k * RSS_SAMPLE_S, window_s)
             await plant.wait_until(lambda p, t_k=t_k: p.clock.t_s >= t_k, 2.0 * RSS_SAMPLE_S)
             rss_mb.append(app.memory_info().rss / 2**20)
             left_offboard |= not plant.autopilot.in_offboard
         cpu1, wall1 = app.cpu_times(), time.perf_counter()
         clock.recording = False
+        sim_s = plant.clock.t_s - t0
         machine_percent = psutil.cpu_percent()
     finally:
         flight.cancel()
@@ -219,7 +227,10 @@ async def fly_app_process(backend: str, window_s: float, work: Path) -> dict[str
     by_stamp = latency_by_stamp_s(clock)
     by_order = latency_by_order_s(clock)
     return {
+        "lockstep": lockstep,
         "window_s": round(wall_s, 2),
+        "window_sim_s": round(sim_s, 2),
+        "speedup": round(sim_s / wall_s, 2),
         "states": len(clock.states),
         "setpoints": len(clock.setpoints),
         "answered_by_stamp": len(by_stamp),
@@ -227,6 +238,7 @@ async def fly_app_process(backend: str, window_s: float, work: Path) -> dict[str
         "latency_by_stamp_ms": percentiles_ms(by_stamp),
         "latency_by_order_ms": percentiles_ms(by_order),
         "setpoint_interval_ms": percentiles_ms(np.diff(stamps).tolist()),
+        "plant_lag_ms": None if lockstep else percentiles_ms(plant_lag_s(clock)),
         "cpu_percent": round(100.0 * busy_s / wall_s, 2),
         "rss_mb": round(max(rss_mb), 1),
         "offboard_throughout": not left_offboard,
@@ -290,6 +302,7 @@ def table(r: dict[str, Any]) -> list[tuple[str, str, str, str]]:
         rows.append(row(f"  x{PI_SLOWDOWN:g}: Raspberry Pi estimate", round(PI_SLOWDOWN * cpu, 1), "% core"))
         rows.append(row(f"app RSS, {b}", r["app_runs"][b]["rss_mb"], "MB"))
     rows.append(row("lockstep speed-up (demo)", r["lockstep_speedup"], "x", LOCKSTEP_SPEEDUP_MIN, less=False))
+    rows.append(row("  app in its own process", r["lockstep"]["app_process"]["speedup"], "x"))
     return rows
 
 
@@ -306,6 +319,7 @@ def print_table(r: dict[str, Any]) -> None:
 async def measure(window_s: float, work: Path) -> dict[str, Any]:
     runs = {b: await fly_app_process(b, window_s, work / b) for b in BACKENDS}
     lockstep = await lockstep_speedup(work / "lockstep")
+    lockstep["app_process"] = await fly_app_process("pymavlink", window_s, work / "lockstep-process", True)
     return {"app_runs": runs, "lockstep": lockstep}
 
 
