@@ -115,7 +115,7 @@ async def test_fuzzing_both_ports_while_tracking_crashes_nothing_and_every_rejec
                 sent["app_junk"] += FUZZ_BATCH
                 sent["plant_junk"] += FUZZ_BATCH
                 # Hostile fields from the allowed sources (through the vehicle's own address):
-                for msg in hostile_messages(vehicle, rng):
+                for msg in hostile_messages(vehicle, rng, NON_FINITE + ABSURD):
                     relay.inject(packed(msg))
                     sent["app_hostile"] += 1
                 sp = stranger.set_position_target_local_ned_encode(
@@ -143,9 +143,6 @@ async def test_fuzzing_both_ports_while_tracking_crashes_nothing_and_every_rejec
     assert sum(sent.values()) > 2000
 
 
-@pytest.mark.xfail(
-    strict=True, reason="app: the decoder checks finiteness, not plausible ranges (fix pending)"
-)
 @pytest.mark.parametrize("value", ABSURD)
 def test_finite_but_absurd_fields_are_refused_by_the_decoder(value: float) -> None:
     dec = decode.Decoder()

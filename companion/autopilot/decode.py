@@ -2,7 +2,8 @@
 
 The only place where raw fields are read. A message with a non-finite or out-of-range
 field that the app would use becomes None and a count in `Decoder.counters`, so no NaN
-reaches the estimator or the law.
+reaches the estimator or the law, and neither do finite but impossible values (a position
+1e30 m away): positions, speeds and angles are checked against what any vehicle can report.
 """
 
 from __future__ import annotations
@@ -16,6 +17,9 @@ from companion.autopilot import events as ev
 CAMERA_TRACKING_STATUS_ACTIVE = 1
 PREARM_CHECK_BIT = 0x10000000  # MAV_SYS_STATUS_PREARM_CHECK
 ARMED_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
+MAX_LOCAL_M = 1.0e5  # farther from the local origin than any flight (PX4 resets it on arming)
+MAX_SPEED_M_S = 100.0  # faster than any multicopter or car
+MAX_YAW_RAD = 2.0 * math.pi  # ATTITUDE.yaw is in [-pi, pi]; a little slack for other wrappings
 
 # Messages from the autopilot vs. messages from a camera or vision component.
 VEHICLE_TYPES = frozenset(
@@ -49,6 +53,11 @@ def _finite(*values: float) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
+def _within(limit: float, *values: float) -> bool:
+    """Finite and at most limit in magnitude."""
+    return all(math.isfinite(v) and abs(v) <= limit for v in values)
+
+
 class Decoder:
     """Stateless per message except for the counters of what it dropped and why."""
 
@@ -72,24 +81,24 @@ class Decoder:
         return ev.Heartbeat(m.autopilot, m.custom_mode, bool(m.base_mode & ARMED_FLAG), m.system_status)
 
     def _local_position_ned(self, m: Any) -> ev.Event | None:
-        if not _finite(m.x, m.y, m.z, m.vx, m.vy, m.vz):
+        if not (_within(MAX_LOCAL_M, m.x, m.y, m.z) and _within(MAX_SPEED_M_S, m.vx, m.vy, m.vz)):
             return None
         return ev.LocalPosition(m.time_boot_ms * 1e-3, m.time_boot_ms, m.x, m.y, m.z, m.vx, m.vy, m.vz)
 
     def _attitude(self, m: Any) -> ev.Event | None:
-        if not _finite(m.roll, m.pitch, m.yaw) or max(abs(m.roll), abs(m.pitch)) > math.pi:
+        if not (_within(math.pi, m.roll, m.pitch) and _within(MAX_YAW_RAD, m.yaw)):
             return None
         return ev.Attitude(m.time_boot_ms * 1e-3, m.roll, m.pitch, m.yaw)
 
     def _home_position(self, m: Any) -> ev.Event | None:
         lat, lon = m.latitude * 1e-7, m.longitude * 1e-7
-        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and _finite(m.x, m.y, m.z)):
+        if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0 and _within(MAX_LOCAL_M, m.x, m.y, m.z)):
             return None
         return ev.HomePosition(lat, lon, m.altitude * 1e-3, m.x, m.y, m.z)
 
     def _gimbal_device_attitude_status(self, m: Any) -> ev.Event | None:
         q = tuple(float(x) for x in m.q)
-        if not _finite(*q) or sum(x * x for x in q) < 0.5:
+        if not _finite(*q) or not 0.5 <= sum(x * x for x in q) <= 1.5:  # a unit quaternion, roughly
             return None
         return ev.GimbalAttitude(m.time_boot_ms * 1e-3, (q[0], q[1], q[2], q[3]), m.flags)
 
