@@ -34,6 +34,10 @@ from companion.controller import ControlOutput, OwnMotion, line_of_sight
 from companion.estimator import Estimate, Measurement, TargetEstimator
 
 POSE_HISTORY_S = 2.0  # vehicle poses kept to look up the pose at a detection's capture time
+# A reboot shows as vehicle time more than 1 s back, then running on from there. One stale,
+# replayed or forged state also goes back: it takes this many on the new timeline, in order,
+# before the filter is reset; until then such states are dropped (counters.stale_states).
+REBOOT_CONFIRM_STATES = 3
 GIMBAL_TIME_MAX_AGE_S = 0.5  # a gimbal attitude older than this does not date a detection
 GIMBAL_TIME_AHEAD_S = 0.1  # a frame may be stamped a step before the state that follows it
 
@@ -171,6 +175,7 @@ class TrackerCounters:
     detections: int = 0
     detections_dropped: int = 0
     law_errors: int = 0
+    stale_states: int = 0
     estimator: dict[str, int] = field(default_factory=dict)
 
 
@@ -196,6 +201,7 @@ class Tracker:
         self.last_send_wall_s: float | None = None
         self.last_setpoint: Setpoint | None = None
         self.vehicle_t_s: float | None = None
+        self.earlier_t_s: list[float] = []  # states on an earlier timeline since the last normal one
         self.attitude: ev.Attitude | None = None
         self.gimbal: ev.GimbalAttitude | None = None
         self.home: ev.HomePosition | None = None
@@ -360,10 +366,16 @@ class Tracker:
         """New vehicle state: the control step (at most setpoint_rate_hz of vehicle time)."""
         out: list[Action] = []
         if self.vehicle_t_s is not None and lp.t_s < self.vehicle_t_s - 1.0:
+            in_order = not self.earlier_t_s or lp.t_s > self.earlier_t_s[-1]
+            self.earlier_t_s = [*self.earlier_t_s, lp.t_s] if in_order else [lp.t_s]
+            if len(self.earlier_t_s) < REBOOT_CONFIRM_STATES:
+                self.counters.stale_states += 1
+                return out
             out.append(Notice("vehicle time went back (autopilot reboot?): filter reset", 4))
             self.est.reset()
             self.poses.clear()
             self.last_step_t_s = None
+        self.earlier_t_s = []
         self.vehicle_t_s = lp.t_s
         self.last_state_wall_s = wall_s
         att = self.attitude

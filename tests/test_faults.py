@@ -248,7 +248,6 @@ async def test_plant_restart_with_a_new_boot_time_resets_the_filter_and_waits_fo
     assert reports[1]["offboard_fraction"] > 0.5
 
 
-@pytest.mark.xfail(strict=True, reason="app: one stale LOCAL_POSITION_NED resets the filter (fix pending)")
 async def test_a_stale_state_with_time_boot_ms_going_back_neither_resets_nor_steers() -> None:
     cfg = paper_config()
     codec = autopilot_codec()
@@ -263,7 +262,7 @@ async def test_a_stale_state_with_time_boot_ms_going_back_neither_resets_nor_ste
         resets.append(app.tracker.est.counters["initialised"] - before)
 
     f = await fly_relayed(short_turn(), cfg, stale)
-    assert resets == [0]
+    assert resets == [0] and f.app.tracker.counters.stale_states == 1
     assert violations(f.report, paper_bounds(cfg)) == []
     assert f.app.tracker.mode.value == "TRACK"
 
