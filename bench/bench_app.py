@@ -2,9 +2,10 @@
 
 Measured here, each in one run on this machine:
 
-- per backend (pymavlink, mavsdk): the app as its own process (`companion run --engage`)
-  against the plant in this process at real time (speed-up 1, 50 Hz states), for WINDOW_S of
-  wall time once the app has engaged OFFBOARD and settled:
+- per backend (pymavlink, mavsdk): the app as its own process (`companion run --engage`, the
+  demo's config and calibrated camera, no logs) against the plant in this process at real time
+  (speed-up 1, 50 Hz states; the demo's scenario, its target waiting STILL_S for the app to
+  start), for WINDOW_S once the app has engaged OFFBOARD and settled:
   * state-to-setpoint latency: the plant's clock stamps (time.perf_counter) each
     LOCAL_POSITION_NED it sends and each SET_POSITION_TARGET_LOCAL_NED it parses. pymavlink:
     by stamp (the setpoint's time_boot_ms is its state's, the lockstep contract). MAVSDK stamps
@@ -14,9 +15,12 @@ Measured here, each in one run on this machine:
   * setpoint interval: between consecutive setpoints as the plant received them (re-sends and
     the app's watchdog setpoints included: that is what the autopilot sees);
   * CPU: the app's user + system time (psutil, all its threads) over the window's wall time,
-    in % of one core; RSS: the largest of the samples taken every RSS_SAMPLE_S.
+    in % of one core; RSS: the largest of the samples taken every RSS_SAMPLE_S;
+  * plant lag: how late the plant sent each state against its own schedule, i.e. how much of
+    the latency tail is this process not being scheduled (a busy machine), not the app.
 - lockstep speed-up: `companion demo`'s run (its scenario, config and logs, plant and app in
-  one process, lockstep): simulated time / wall time.
+  one process, lockstep): simulated time / wall time. Also, for comparison, the app in its own
+  process against the lockstep plant (the measurements above over WINDOW_S of plant time).
 - law, limits, estimator: read from what bench_core.py and bench_estimator.py wrote before.
 
 Run: `make bench` (all of it), or `.venv/bin/python bench/bench_app.py [--window-s 60]` after
