@@ -34,6 +34,8 @@ def make_backend(
     if detections is not None:
         parse_url(detections)
     if name == "mavsdk":
+        if cfg.vehicle.signing_key is not None:
+            raise UsageError("vehicle.signing_key: the mavsdk backend does not sign; use --backend pymavlink")
         from companion.autopilot.mavsdk_backend import MavsdkBackend  # the C++ library loads lazily
 
         return MavsdkBackend(cfg, connect, detections, log_dir)

@@ -18,6 +18,7 @@ from companion.baselines import NAMES
 from companion.errors import UsageError
 from companion.law import LawParams
 from companion.limits import LimitParams
+from companion.link import signing
 
 AUTOPILOTS = ("auto", "px4", "ardupilot")
 LAWS = NAMES  # companion.baselines: the paper's law and the baselines
@@ -37,6 +38,7 @@ class VehicleConfig:
     max_climb_m_s: float = 2.0  # bound of the altitude-hold vz
     own_sysid: int = 1  # the companion's system id (same vehicle)
     own_compid: int = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+    signing_key: bytes | None = None  # MAVLink 2 signing key (32 bytes); None: no signing
 
 
 @dataclass(frozen=True, slots=True)
@@ -158,6 +160,21 @@ class _Section:
             raise self._err(key, v, "true or false")
         return v
 
+    def signing_key(self, key: str) -> bytes | None:
+        """ "" (no signing), 64 hex digits or the path of a key file; the key is never echoed."""
+        self.used.add(key)
+        v = self.data.get(key, "")
+        if not isinstance(v, str):
+            raise UsageError(f"{self.where}: {self.name}.{key}: expected a string (hex digits or a key file)")
+        if not v:
+            return None
+        try:
+            return signing.load_key(v)
+        except ValueError as exc:
+            raise UsageError(
+                f"{self.where}: {self.name}.{key}: {exc}; expected 64 hex digits or a key file"
+            ) from None
+
     def int_list(self, key: str, default: tuple[int, ...], lo: int, hi: int) -> tuple[int, ...]:
         self.used.add(key)
         v = self.data.get(key, list(default))
@@ -201,6 +218,7 @@ def parse_config(data: dict[str, Any], where: str = "config") -> Config:
         max_climb_m_s=s.number("max_climb_m_s", d.max_climb_m_s, 0.1, 10.0),
         own_sysid=s.integer("own_sysid", d.own_sysid, 1, 255),
         own_compid=s.integer("own_compid", d.own_compid, 1, 255),
+        signing_key=s.signing_key("signing_key"),
     )
     s.done()
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 import asyncio
 import random
 from collections import Counter
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import cast
 
@@ -70,6 +71,7 @@ class FaultRelay:
         self.faults = Faults()
         self.counters: Counter[str] = Counter()
         self.rng = random.Random(seed)
+        self.tap: Callable[[bytes], None] | None = None  # sees every datagram from the plant
         self._plant_side = _Side(self, True)
         self._client_side = _Side(self, False)
         self._held: list[bytes] = []
@@ -120,6 +122,8 @@ class FaultRelay:
         self._plant_side.transport.sendto(data, self.plant_addr)
 
     def _to_client(self, data: bytes) -> None:
+        if self.tap is not None:
+            self.tap(data)
         f = self.faults
         if f.cut:
             self.counters["cut"] += 1

@@ -78,10 +78,23 @@ class PymavlinkBackend:
         self.tlog = TlogWriter(log_dir / "mavlink.tlog") if log_dir is not None else None
         vc = cfg.vehicle
         self.vehicle = MavlinkLink(
-            parse_url(connect), vc.own_sysid, vc.own_compid, self._on_vehicle_msg, self.tlog, self._on_lost
+            parse_url(connect),
+            vc.own_sysid,
+            vc.own_compid,
+            self._on_vehicle_msg,
+            self.tlog,
+            self._on_lost,
+            vc.signing_key,
         )
         self.det_link = (
-            MavlinkLink(parse_url(detections_url), vc.own_sysid, vc.own_compid, self._on_det_msg, self.tlog)
+            MavlinkLink(
+                parse_url(detections_url),
+                vc.own_sysid,
+                vc.own_compid,
+                self._on_det_msg,
+                self.tlog,
+                signing_key=vc.signing_key,
+            )
             if detections_url
             else None
         )

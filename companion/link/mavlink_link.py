@@ -4,7 +4,9 @@ Parsing is pymavlink's MAVLink object (parse_buffer) in robust mode: a fresh par
 datagram (whole packets), one per source on a byte stream (TCP, serial), so a truncated packet
 cannot corrupt what follows it. MAVLink 1
 packets and packets that fail their CRC are counted and dropped. On udpin links we send only
-to the peer the caller chose (the autopilot's address), never to whoever wrote last.
+to the peer the caller chose (the autopilot's address), never to whoever wrote last. With a
+signing key (companion.link.signing) everything sent is signed and every parser refuses
+unsigned, wrongly signed and replayed packets (rx_bad_signature).
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # common + EKF_STATUS_REPORT
 
+from companion.link import signing
 from companion.link.tlog import TlogWriter
 from companion.link.transport import Address, Transport, open_transport
 from companion.link.url import Endpoint
@@ -38,9 +41,12 @@ class _Sink:
         self.link._write(buf)
 
 
-def make_parser() -> mavlink2.MAVLink:
+def make_parser(signed: mavlink2.MAVLink | None = None) -> mavlink2.MAVLink:
+    """A robust parser; with ``signed``, checking signatures with that object's signing state."""
     mav = mavlink2.MAVLink(None)
     mav.robust_parsing = True  # bad bytes come back as MAVLink_bad_data, not as exceptions
+    if signed is not None:
+        signing.share(mav, signed)
     return mav
 
 
@@ -55,12 +61,18 @@ class MavlinkLink:
         on_message: OnMessage,
         tlog: TlogWriter | None = None,
         on_lost: Callable[[str], None] | None = None,
+        signing_key: bytes | None = None,
     ) -> None:
         self.endpoint = endpoint
         self.on_message = on_message
         self.on_lost = on_lost  # a stream (serial, TCP) ended: called once with why
         self.tlog = tlog
         self.mav = mavlink2.MAVLink(_Sink(self), own_sysid, own_compid)
+        self._signed: mavlink2.MAVLink | None = None  # holds the receive side's signing state
+        if signing_key is not None:
+            signing.setup(self.mav, signing_key)
+            self._signed = make_parser()
+            signing.setup(self._signed, signing_key)
         self._parsers: dict[Address, mavlink2.MAVLink] = {}  # stream links: one per source
         self._datagrams = endpoint.kind in ("udpin", "udpout")
         self.transport: Transport | None = None
@@ -68,6 +80,7 @@ class MavlinkLink:
         self.counters = {
             "rx_messages": 0,
             "rx_bad_data": 0,
+            "rx_bad_signature": 0,
             "rx_mavlink1": 0,
             "rx_unknown": 0,
             "rx_sources_dropped": 0,
@@ -115,14 +128,14 @@ class MavlinkLink:
         if self._datagrams:
             # A datagram holds whole packets: a fresh parser (2 us) so a truncated tail
             # cannot swallow the start of the next datagram.
-            self._parse(make_parser(), data, addr)
+            self._parse(make_parser(self._signed), data, addr)
             return
         parser = self._parsers.get(addr)
         if parser is None:
             if len(self._parsers) >= MAX_SOURCES:
                 self.counters["rx_sources_dropped"] += 1
                 return
-            parser = self._parsers[addr] = make_parser()
+            parser = self._parsers[addr] = make_parser(self._signed)
         if not self._parse(parser, data, addr):
             del self._parsers[addr]  # its buffer may hold the junk: start clean
 
@@ -135,7 +148,8 @@ class MavlinkLink:
             return False
         for msg in msgs:
             if isinstance(msg, mavlink2.MAVLink_bad_data) or msg.get_type() == "BAD_DATA":
-                self.counters["rx_bad_data"] += 1
+                bad_signature = getattr(msg, "reason", "") == "Invalid signature"
+                self.counters["rx_bad_signature" if bad_signature else "rx_bad_data"] += 1
                 continue
             if msg.get_type().startswith("UNKNOWN_"):
                 # An id outside the dialect: no CRC extra to check it by, so it may be noise.
