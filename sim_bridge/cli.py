@@ -13,6 +13,7 @@ import sys
 from collections.abc import Sequence
 
 from sim_bridge.scenario import ScenarioError, load_scenario
+from sim_bridge.signing import load_key
 from sim_bridge.server import Plant, PlantConfig, parse_listen, parse_out, run_plant
 
 EXIT_USAGE = 2
@@ -46,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration_s")
     p.add_argument("--report", metavar="FILE.json", help="write the ground-truth report")
     p.add_argument("--trace", metavar="FILE.csv", help="write the time series")
+    p.add_argument("--signing-key", metavar="HEX|FILE", help="MAVLink 2 signing key (64 hex digits or a file)")
     return p
 
 
@@ -70,6 +72,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             answer_timeout_s=args.answer_timeout,
             start_airborne=args.airborne,
             duration_s=args.duration,
+            signing_key=load_key(args.signing_key) if args.signing_key else None,
         )
     except (ScenarioError, ValueError) as exc:
         print(f"sim-bridge: error: {exc}", file=sys.stderr)
