@@ -13,8 +13,8 @@ import sys
 from collections.abc import Sequence
 
 from sim_bridge.scenario import ScenarioError, load_scenario
-from sim_bridge.signing import load_key
 from sim_bridge.server import Plant, PlantConfig, parse_listen, parse_out, run_plant
+from sim_bridge.signing import load_key
 
 EXIT_USAGE = 2
 EXIT_RUNTIME = 1
@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration_s")
     p.add_argument("--report", metavar="FILE.json", help="write the ground-truth report")
     p.add_argument("--trace", metavar="FILE.csv", help="write the time series")
-    p.add_argument("--signing-key", metavar="HEX|FILE", help="MAVLink 2 signing key (64 hex digits or a file)")
+    p.add_argument("--signing-key", metavar="HEX|FILE", help="MAVLink 2 signing key: 64 hex digits or a file")
     return p
 
 

@@ -42,7 +42,7 @@ def load_key(text: str) -> bytes:
         return bytes.fromhex(t)
     p = Path(t)
     if not p.is_file():
-        raise ValueError(f"signing key: {text!r} is neither 64 hex digits nor a readable key file")
+        raise ValueError("signing key: neither 64 hex digits nor a readable key file")  # no echo
     raw = p.read_bytes()
     if len(raw) == KEY_LEN:
         return raw
