@@ -34,6 +34,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import bisect
+import contextlib
 import json
 import math
 import os
@@ -252,6 +253,56 @@ async def fly_app_process(
     }
 
 
+# The least any answering process can do: a blocking UDP echo (its port on the first line).
+ECHO_SERVER = """
+import socket
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(("127.0.0.1", 0))
+print(s.getsockname()[1], flush=True)
+while True:
+    data, addr = s.recvfrom(2048)
+    s.sendto(data, addr)
+"""
+ECHO_BYTES = 63  # a MAVLink 2 LOCAL_POSITION_NED packet
+
+
+class _EchoClient(asyncio.DatagramProtocol):
+    def __init__(self) -> None:
+        self.reply: asyncio.Future[float] | None = None
+
+    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
+        if self.reply is not None and not self.reply.done():
+            self.reply.set_result(time.perf_counter())
+
+
+async def echo_round_trip(duration_s: float) -> dict[str, float | None]:
+    """The machine's floor for the state-to-setpoint latency: a datagram every 20 ms (the
+    plant's pacing, asyncio) to an echo in another process, round trip. Lost replies count
+    as not answered (timeout 0.5 s)."""
+    proc = await asyncio.create_subprocess_exec(
+        sys.executable, "-c", ECHO_SERVER, stdout=asyncio.subprocess.PIPE
+    )
+    assert proc.stdout is not None
+    port = int(await asyncio.wait_for(proc.stdout.readline(), 30.0))
+    loop = asyncio.get_running_loop()
+    transport, client = await loop.create_datagram_endpoint(_EchoClient, remote_addr=("127.0.0.1", port))
+    rtt = []
+    try:
+        start = time.perf_counter()
+        for k in range(round(duration_s / 0.02)):
+            await asyncio.sleep(max(0.0, start + 0.02 * k - time.perf_counter()))
+            client.reply = loop.create_future()
+            t_sent = time.perf_counter()
+            transport.sendto(bytes(ECHO_BYTES))
+            with contextlib.suppress(TimeoutError):
+                rtt.append(await asyncio.wait_for(client.reply, 0.5) - t_sent)
+    finally:
+        transport.close()
+        proc.kill()
+        await proc.wait()
+    return percentiles_ms(rtt)
+
+
 async def lockstep_speedup(work: Path) -> dict[str, Any]:
     """`companion demo` without its figures: sim time / wall time in lockstep."""
     cfg = load_config(PAPER_CONFIG)
@@ -293,6 +344,9 @@ def table(r: dict[str, Any]) -> list[tuple[str, str, str, str]]:
         row("estimator update, imm (default)", r["estimator_us"]["imm"], "us", ESTIMATOR_US_MAX),
         row("estimator update, ctrv", r["estimator_us"]["ctrv"], "us"),
     ]
+    echo = r["echo_round_trip_ms"]
+    rows.append(row("UDP echo round trip p50 (floor)", echo["p50"], "ms"))
+    rows.append(row("UDP echo round trip p99 (floor)", echo["p99"], "ms"))
     for b in BACKENDS:
         lat = r["latency_ms"][b]
         rows.append(row(f"state->setpoint p50, {b}", lat["p50"], "ms"))
@@ -321,10 +375,11 @@ def print_table(r: dict[str, Any]) -> None:
 
 
 async def measure(window_s: float, work: Path) -> dict[str, Any]:
+    floor = await echo_round_trip(window_s / 2.0)
     runs = {b: await fly_app_process(b, window_s, work / b) for b in BACKENDS}
     lockstep = await lockstep_speedup(work / "lockstep")
     lockstep["app_process"] = await fly_app_process("pymavlink", window_s, work / "lockstep-process", True)
-    return {"app_runs": runs, "lockstep": lockstep}
+    return {"app_runs": runs, "lockstep": lockstep, "echo_round_trip_ms": floor}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -350,6 +405,7 @@ def main(argv: list[str] | None = None) -> int:
             "lockstep_speedup": m["lockstep"]["speedup"],
             "app_runs": runs,
             "lockstep": m["lockstep"],
+            "echo_round_trip_ms": m["echo_round_trip_ms"],
             "machine_load": {
                 "loadavg_before": loadavg_before,
                 "loadavg_after": [round(x, 2) for x in os.getloadavg()],
