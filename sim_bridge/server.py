@@ -142,6 +142,13 @@ def _as_int(x: float) -> int | None:
     return int(x) if math.isfinite(x) and abs(x) < 2**31 else None
 
 
+def _clear_buffer(parser: Any) -> None:
+    """Forget a parser's buffered bytes but not its signing state (a fresh parser would accept
+    a replay of anything from the last minute as a new stream)."""
+    parser.buf, parser.buf_index = bytearray(), 0
+    parser.expected_length, parser.have_prefix_error = mavlink.HEADER_LEN_V1 + 2, False
+
+
 class _UdpLink(asyncio.DatagramProtocol):
     """One UDP socket: sends to its fixed destinations and to every peer that wrote to it."""
 
@@ -736,15 +743,15 @@ class Plant:
             msgs = parser.parse_buffer(data) or []
         except Exception:
             # pymavlink's parser can raise on some malformed input even when robust; the
-            # plant must not die of it: count, drop and start a fresh parser for the peer.
+            # plant must not die of it: count, drop the peer's buffered bytes and go on.
             self.counters["parse_exceptions"] += 1
-            self._parsers.pop(key, None)
+            _clear_buffer(parser)
             return
         if isinstance(key, tuple) and key[0] == "udp" and parser.buf_len() > 0:
             # A datagram holds whole packets: a cut-off tail must not swallow the start of the
-            # sender's next datagram. Only the buffer goes (the signing state stays).
+            # sender's next datagram.
             self.counters["truncated_datagrams"] += 1
-            parser.buf, parser.buf_index, parser.expected_length = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2
+            _clear_buffer(parser)
         for msg in msgs:
             mtype = msg.get_type()
             if mtype == "BAD_DATA" and getattr(msg, "reason", "") == "Invalid signature":
