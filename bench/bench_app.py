@@ -9,15 +9,17 @@ Measured here, each in one run on this machine:
   * state-to-setpoint latency: the plant's clock stamps (time.perf_counter) each
     LOCAL_POSITION_NED it sends and each SET_POSITION_TARGET_LOCAL_NED it parses. pymavlink:
     by stamp (the setpoint's time_boot_ms is its state's, the lockstep contract). MAVSDK stamps
-    setpoints with its own clock and re-sends the last one at 20 Hz, so for it: by arrival
-    order, the first setpoint with new content after each state (a re-send repeats the
-    previous content). Both methods are given for pymavlink, as a check of the second;
-  * setpoint interval: between consecutive setpoints as the plant received them (re-sends and
+    setpoints with its own clock (and may repeat the last one by itself), so for it: by
+    arrival order, the first setpoint with new content after each state (a repeat or a
+    watchdog setpoint carries the previous content). Both methods are given for pymavlink, as
+    a check of the second;
+  * setpoint interval: between consecutive setpoints as the plant received them (repeats and
     the app's watchdog setpoints included: that is what the autopilot sees);
   * CPU: the app's user + system time (psutil, all its threads) over the window's wall time,
     in % of one core; RSS: the largest of the samples taken every RSS_SAMPLE_S;
   * plant lag: how late the plant sent each state against its own schedule, i.e. how much of
     the latency tail is this process not being scheduled (a busy machine), not the app.
+- the machine's floor: a UDP echo in another process, round trip at 50 Hz (echo_round_trip).
 - lockstep speed-up: `companion demo`'s run (its scenario, config and logs, plant and app in
   one process, lockstep): simulated time / wall time. Also, for comparison, the app in its own
   process against the lockstep plant (the measurements above over WINDOW_S of plant time).
