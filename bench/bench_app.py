@@ -204,7 +204,13 @@ async def fly_app_process(
     await plant.start()
     flight = asyncio.get_running_loop().create_task(plant.run_until_done())
     try:
-        await plant.wait_until(lambda p: p.autopilot.in_offboard, ENGAGE_TIMEOUT_S)
+        try:
+            await plant.wait_until(lambda p: p.autopilot.in_offboard, ENGAGE_TIMEOUT_S)
+        except TimeoutError:
+            raise SystemExit(
+                f"bench_app: the {backend} app did not engage OFFBOARD within {ENGAGE_TIMEOUT_S:g} s "
+                f"(see {work / f'app-{backend}.log'})"
+            ) from None
         t0 = plant.clock.t_s + SETTLE_S
         await plant.wait_until(lambda p: p.clock.t_s >= t0, 2.0 * SETTLE_S)
         clock.recording = True
