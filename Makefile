@@ -26,7 +26,7 @@ test: $(STAMP)
 docker-test:
 	bash scripts/docker-test.sh
 
-# The speed budget, one run on this machine: bench/results.json and a goal/measured table (~6 min).
+# The speed budget, one run on this machine: bench/results.json and a goal/measured table (~5 min).
 bench: $(STAMP)
 	$(BIN)/python bench/bench_core.py
 	$(BIN)/python bench/bench_estimator.py
