@@ -12,7 +12,7 @@ import json
 import sys
 from collections.abc import Sequence
 
-from sim_bridge.scenario import ScenarioError, load_scenario
+from sim_bridge.scenario import ScenarioError, find_scenario, load_scenario
 from sim_bridge.server import Plant, PlantConfig, parse_listen, parse_out, run_plant
 from sim_bridge.signing import load_key
 
@@ -25,7 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="sim-bridge",
         description="MAVLink 2 loopback plant: a PX4 or ArduPilot multicopter, camera, gimbal and target.",
     )
-    p.add_argument("--scenario", required=True, metavar="FILE", help="scenario TOML")
+    p.add_argument("--scenario", required=True, metavar="NAME|FILE", help="scenario TOML or its name")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     p.add_argument(
         "--listen",
@@ -54,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        scenario = load_scenario(args.scenario)
+        scenario = load_scenario(find_scenario(args.scenario))
         if args.listen is not None:
             parse_listen(args.listen)
         for o in args.out or ():
