@@ -13,6 +13,7 @@ from pathlib import Path
 os.environ["MAVLINK20"] = "1"
 
 import pytest
+from mavlink_peer import free_udp_port
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.autopilot import events as ev
@@ -154,19 +155,13 @@ class _Relay(asyncio.DatagramProtocol):
                 self.forwarded += 1
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 async def test_detections_on_a_second_endpoint_track_the_turn() -> None:
     cfg = load_config(PAPER_CONFIG)
     # Nothing on the vehicle link counts as a camera: only the --detections link can feed us.
     from dataclasses import replace
 
     cfg = replace(cfg, camera=replace(cfg.camera, compids=(99,)))
-    det_port = _free_udp_port()
+    det_port = free_udp_port()
     loop = asyncio.get_running_loop()
     relay_t, relay = await loop.create_datagram_endpoint(
         lambda: _Relay(("127.0.0.1", det_port)), local_addr=("127.0.0.1", 0)

@@ -6,12 +6,12 @@ from __future__ import annotations
 import asyncio
 import math
 import signal
-import socket
 import sys
 from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from mavlink_peer import free_udp_port
 
 from companion.app import Bringup
 from companion.cmd_demo import PAPER_CONFIG, fly
@@ -98,15 +98,9 @@ async def test_pilot_takeover_goes_pilot_and_sends_no_further_setpoints(autopilo
     assert flight.plant.counters["in_COMMAND_LONG"] == marks["commands"]  # no retake
 
 
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 async def test_sigterm_switches_to_hold_and_exits_0(autopilot: str) -> None:
-    port = _free_udp_port()
+    port = free_udp_port()
     plant = Plant(
         load_scenario(SCEN / "long-straight.toml"),
         PlantConfig(

@@ -12,39 +12,15 @@ from pathlib import Path
 os.environ["MAVLINK20"] = "1"
 
 import pytest
+from flights import assert_setpoints_finite_and_in_limits, paper_config
 from pymavlink import mavutil
 
-from companion.cmd_demo import D_SLACK_M, PAPER_CONFIG, fly, paper_bounds, violations
-from companion.config import Config, load_config
+from companion.cmd_demo import D_SLACK_M, fly, paper_bounds, violations
 from sim_bridge.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 TEST_SCENARIOS = Path(__file__).parent / "scenarios"
-
-
-def paper_config() -> Config:
-    return load_config(PAPER_CONFIG)
-
-
-def sent_setpoints(tlog: Path) -> list:
-    conn = mavutil.mavlink_connection(str(tlog))
-    out = []
-    while (m := conn.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
-        out.append(m)
-    return out
-
-
-def assert_setpoints_finite_and_in_limits(tlog: Path, cfg: Config) -> None:
-    sps = sent_setpoints(tlog)
-    assert len(sps) > 1000
-    lim = cfg.limits
-    for m in sps:
-        assert (m.coordinate_frame, m.type_mask) == (8, 0x05C7)
-        assert all(math.isfinite(v) for v in (m.vx, m.vy, m.vz, m.yaw_rate))
-        assert math.hypot(m.vx, m.vy) <= lim.max_speed_m_s + 1e-4
-        assert abs(m.yaw_rate) <= lim.max_yaw_rate_rad_s + 1e-5
-        assert abs(m.vz) <= cfg.vehicle.max_climb_m_s + 1e-5
 
 
 def assert_lockstep_contract(tlog: Path) -> None:

@@ -1,7 +1,6 @@
 """Faults the app survives, each flown against the plant over real UDP, most through a relay
 (sim_bridge.faults.FaultRelay) that stalls, duplicates, reorders or injects on the way.
-
-Also home of `fly_relayed`, the harness the other reliability tests (senders, soak) use.
+The harness, `fly_relayed`, is in flights.py.
 """
 
 from __future__ import annotations
@@ -11,123 +10,35 @@ import itertools
 import math
 import os
 import sys
-from collections.abc import Awaitable, Callable
-from dataclasses import dataclass, replace
+from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 os.environ["MAVLINK20"] = "1"
 import pymap3d
 import pytest
+from flights import (
+    app_port,
+    at_plant_time,
+    autopilot_codec,
+    fly_relayed,
+    paper_config,
+    short_turn,
+    start_app,
+    start_plant,
+)
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion import cli
 from companion.app import App
-from companion.cmd_demo import PAPER_CONFIG, calibrated_camera, paper_bounds, violations
-from companion.cmd_run import make_app
-from companion.config import Config, load_config
-from sim_bridge import Plant, PlantConfig, Scenario, load_scenario
+from companion.cmd_demo import paper_bounds, violations
+from sim_bridge import Plant
 from sim_bridge.faults import FaultRelay
 
-ROOT = Path(__file__).resolve().parents[1]
-SUDDEN_TURN = ROOT / "scenarios" / "sudden-turn.toml"
 # PX4 leaves OFFBOARD after COM_OF_LOSS_T = 1 s without a setpoint; a quarter of that leaves a
 # loaded test machine room and still proves the stream never paused.
 MAX_SETPOINT_GAP_S = 0.25
-Hook = Callable[[Plant, App, FaultRelay], Awaitable[None]]
-
-
-@dataclass(slots=True)
-class Flight:
-    report: dict[str, Any]
-    app: App
-    plant: Plant
-    relay: FaultRelay
-    rc: int
-
-
-def paper_config() -> Config:
-    return load_config(PAPER_CONFIG)
-
-
-async def start_app(cfg: Config, scenario: Scenario, autopilot: str, log_dir: Path | None) -> tuple[App, Any]:
-    cfg = replace(
-        cfg,
-        vehicle=replace(cfg.vehicle, connect="udpin://127.0.0.1:0", autopilot=autopilot),
-        camera=calibrated_camera(cfg.camera, scenario),
-    )
-    app = make_app(cfg, "pymavlink", None, engage=True, log_dir=log_dir, live=False)
-    task = asyncio.get_running_loop().create_task(app.run())
-    await asyncio.wait_for(app.started.wait(), 10.0)
-    return app, task
-
-
-def app_port(app: App) -> int:
-    return app.backend.vehicle.transport.local_address[1]  # type: ignore[attr-defined]
-
-
-async def start_plant(
-    scenario: Scenario, relay: FaultRelay | None, autopilot: str, lockstep: bool, speedup: float, **kw: Any
-) -> Plant:
-    out = (f"127.0.0.1:{relay.plant_side_port}",) if relay is not None else ()
-    plant = Plant(
-        scenario,
-        PlantConfig(
-            autopilot=autopilot,
-            listen="udp:127.0.0.1:0",
-            out=out,
-            lockstep=lockstep,
-            speedup=speedup,
-            start_airborne=True,
-            **kw,
-        ),
-    )
-    await plant.start()
-    return plant
-
-
-async def fly_relayed(
-    scenario: Scenario,
-    cfg: Config | None = None,
-    hook: Hook | None = None,
-    autopilot: str = "px4",
-    lockstep: bool = True,
-    speedup: float = 10.0,
-    log_dir: Path | None = None,
-    seed: int = 0,
-    **plant_kw: Any,
-) -> Flight:
-    """The app and the plant with a FaultRelay between them, flown to the scenario's end;
-    hook(plant, app, relay) runs alongside (it injects the faults)."""
-    app, app_task = await start_app(cfg or paper_config(), scenario, autopilot, log_dir)
-    relay = FaultRelay(("127.0.0.1", 0), ("127.0.0.1", app_port(app)), seed)
-    await relay.start()
-    plant = await start_plant(scenario, relay, autopilot, lockstep, speedup, **plant_kw)
-    assert plant.bound_port is not None
-    relay.plant_addr = ("127.0.0.1", plant.bound_port)
-    hook_task = asyncio.get_running_loop().create_task(hook(plant, app, relay)) if hook else None
-    try:
-        report = await plant.run_until_done()
-        if hook_task is not None and hook_task.done():
-            hook_task.result()  # a failed hook fails the test
-    finally:
-        if hook_task is not None:
-            hook_task.cancel()
-        app.stop.set()
-        rc = await asyncio.wait_for(app_task, 10.0)
-        await plant.stop()
-        relay.close()
-    return Flight(report, app, plant, relay, rc)
-
-
-def autopilot_codec(compid: int = 1) -> Any:
-    """Packs as the vehicle's autopilot (sysid 1) or one of its components."""
-    return mavlink.MAVLink(None, srcSystem=1, srcComponent=compid)
-
-
-async def at_plant_time(plant: Plant, t_s: float) -> None:
-    await plant.wait_until(lambda p: p.clock.t_s >= t_s, timeout_s=60.0)
 
 
 def setpoint_gaps_s(tlog: Path) -> list[float]:
@@ -137,12 +48,6 @@ def setpoint_gaps_s(tlog: Path) -> list[float]:
     while (m := conn.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
         stamps.append(m._timestamp)
     return [b - a for a, b in itertools.pairwise(stamps)]
-
-
-def short_turn(duration_s: float = 30.0, source: str = "image") -> Scenario:
-    """The paper's sudden turn (straight 20 s, then 30 deg/s), cut to duration_s."""
-    sc = load_scenario(SUDDEN_TURN)
-    return replace(sc, duration_s=duration_s, settle_s=10.0, camera=replace(sc.camera, source=source))
 
 
 # ---- link faults -------------------------------------------------------------------------

@@ -6,9 +6,9 @@ from __future__ import annotations
 import os
 
 os.environ["MAVLINK20"] = "1"
+from mavlink_peer import TLOG_PX4, MavClient, px4_plant
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from test_plant_client import TLOG_PX4, MavClient, px4_plant
 
 PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 

@@ -17,25 +17,25 @@ from typing import Any
 
 os.environ["MAVLINK20"] = "1"
 import pytest
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from test_app_paper import assert_setpoints_finite_and_in_limits
-from test_faults import (
-    Plant,
+from flights import (
     app_port,
+    assert_setpoints_finite_and_in_limits,
     at_plant_time,
     autopilot_codec,
     fly_relayed,
     paper_config,
     short_turn,
 )
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.app import App
 from companion.autopilot import decode
 from companion.cmd_run import make_estimator
 from companion.config import Config
 from companion.tracker import Setpoint, Tracker
+from sim_bridge import Plant
 from sim_bridge.faults import FaultRelay
 
 FUZZ_WALL_S = 3.0  # bounded in time...

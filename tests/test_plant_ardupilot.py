@@ -8,13 +8,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from mavlink_peer import BODY_VEL_YAWRATE, SCENARIO, MavClient, of
 from pymavlink import mavutil
-from test_plant_client import SCENARIO, MavClient, mavlink, of
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_bridge import Plant, PlantConfig, load_scenario
 
 TLOG = Path(__file__).resolve().parent / "data" / "arducopter-sitl-4.7dev-guided.tlog"
-BODY_VEL_YAWRATE = 0x05C7
 
 
 def recorded_heartbeats() -> set[tuple[int, int, int]]:

@@ -9,7 +9,8 @@ import math
 import numpy as np
 import pymap3d
 import pytest
-from test_plant_client import SCENARIO, MavClient, mavlink, of
+from mavlink_peer import SCENARIO, MavClient, of
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_bridge import Plant, PlantConfig, load_scenario
 from sim_bridge.camera import CameraModel, in_view, project

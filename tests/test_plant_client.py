@@ -1,6 +1,6 @@
 """The plant's MAVLink surface as a pymavlink peer sees it: components, streams, commands, bad bytes.
 
-Also home of `MavClient`, the small asyncio pymavlink peer the other plant tests use.
+The peer, `MavClient`, is in mavlink_peer.py.
 """
 
 from __future__ import annotations
@@ -10,142 +10,16 @@ import itertools
 import math
 import os
 import random
-import socket
-import time
-from collections.abc import Callable
-from pathlib import Path
 from typing import Any
 
 os.environ["MAVLINK20"] = "1"
 import pymap3d
 import pytest
+from mavlink_peer import SCENARIO, TLOG_PX4, MavClient, of, px4_plant
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sim_bridge import Plant, PlantConfig, load_scenario
-
-ROOT = Path(__file__).resolve().parents[1]
-SCENARIO = ROOT / "scenarios" / "sudden-turn.toml"
-TLOG_PX4 = ROOT / "tests" / "data" / "px4-sitl-v1.14-offboard.tlog"
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class MavClient(asyncio.DatagramProtocol):
-    """A pymavlink peer on asyncio (UDP or TCP); keeps every message it got, in order."""
-
-    def __init__(self, sysid: int = 245, compid: int = 190) -> None:
-        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        self.mav.robust_parsing = True
-        self.log: list[Any] = []
-        self.arrived: list[float] = []  # time.monotonic() of each message in log
-        self.on_message: Callable[[Any], None] | None = None
-        self._changed = asyncio.Event()
-        self._udp: asyncio.DatagramTransport | None = None
-        self._remote: tuple[str, int] | None = None
-        self._writer: asyncio.StreamWriter | None = None
-        self._reader_task: asyncio.Task[None] | None = None
-
-    @classmethod
-    async def udp(cls, port: int = 0, remote: tuple[str, int] | None = None, **kw: Any) -> MavClient:
-        client = cls(**kw)
-        loop = asyncio.get_running_loop()
-        await loop.create_datagram_endpoint(lambda: client, local_addr=("127.0.0.1", port))
-        client._remote = remote
-        return client
-
-    @classmethod
-    async def tcp(cls, port: int, **kw: Any) -> MavClient:
-        client = cls(**kw)
-        reader, client._writer = await asyncio.open_connection("127.0.0.1", port)
-
-        async def read() -> None:
-            while data := await reader.read(65536):
-                client._feed(data)
-
-        client._reader_task = asyncio.create_task(read())
-        return client
-
-    @property
-    def port(self) -> int:
-        assert self._udp is not None
-        return self._udp.get_extra_info("sockname")[1]
-
-    def connection_made(self, transport: asyncio.BaseTransport) -> None:
-        self._udp = transport  # type: ignore[assignment]
-
-    def datagram_received(self, data: bytes, addr: tuple[str, int]) -> None:
-        if self._remote is None:
-            self._remote = addr  # answer whoever talks to us, like mavutil's udpin
-        self._feed(data)
-
-    def _feed(self, data: bytes) -> None:
-        for msg in self.mav.parse_buffer(data) or []:
-            self.log.append(msg)
-            self.arrived.append(time.monotonic())
-            if self.on_message is not None:
-                self.on_message(msg)
-        self._changed.set()
-
-    def send_raw(self, buf: bytes) -> None:
-        if self._writer is not None:
-            self._writer.write(buf)
-        else:
-            assert self._udp is not None and self._remote is not None
-            self._udp.sendto(buf, self._remote)
-
-    def send(self, msg: Any) -> None:
-        self.send_raw(msg.pack(self.mav))
-
-    def command(self, cmd: int, *params: float, compid: int = 1) -> None:
-        p = [*params, *([0.0] * (7 - len(params)))]
-        self.send(self.mav.command_long_encode(1, compid, cmd, 0, *p))
-
-    async def wait_for(self, pred: Callable[[Any], bool], timeout_s: float = 10.0, start: int = 0) -> Any:
-        """The first message (from log index ``start`` on) for which pred holds."""
-        i = start
-
-        async def scan() -> Any:
-            nonlocal i
-            while True:
-                while i < len(self.log):
-                    msg = self.log[i]
-                    i += 1
-                    if pred(msg):
-                        return msg
-                self._changed.clear()
-                await self._changed.wait()
-
-        return await asyncio.wait_for(scan(), timeout_s)
-
-    async def ack(self, cmd: int, start: int = 0, timeout_s: float = 10.0) -> int:
-        msg = await self.wait_for(
-            lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, timeout_s, start
-        )
-        return msg.result
-
-    def close(self) -> None:
-        if self._udp is not None:
-            self._udp.close()
-        if self._writer is not None:
-            self._writer.close()
-        if self._reader_task is not None:
-            self._reader_task.cancel()
-
-
-def of(mtype: str, compid: int | None = None) -> Callable[[Any], bool]:
-    return lambda m: m.get_type() == mtype and (compid is None or m.get_srcComponent() == compid)
-
-
-async def px4_plant(client_port: int, **kw: Any) -> Plant:
-    cfg = PlantConfig(autopilot="px4", listen="udp:127.0.0.1:0", out=(f"127.0.0.1:{client_port}",), **kw)
-    plant = Plant(load_scenario(SCENARIO), cfg)
-    await plant.start()
-    return plant
+from sim_bridge import load_scenario
 
 
 def first_heartbeat_of_recording() -> Any:

@@ -7,11 +7,10 @@ import dataclasses
 import math
 from typing import Any
 
-from test_plant_client import SCENARIO, MavClient, free_udp_port, mavlink
+from mavlink_peer import BODY_VEL_YAWRATE, SCENARIO, MavClient, free_udp_port
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_bridge import Plant, PlantConfig, load_scenario
-
-BODY_VEL_YAWRATE = 0x05C7
 
 
 class ChaseClient:

@@ -6,11 +6,11 @@ import asyncio
 import math
 
 import pytest
+from mavlink_peer import free_udp_port, px4_plant
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, OffboardError, VelocityBodyYawspeed
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
-from test_plant_client import free_udp_port, px4_plant
 
 SPEEDUP = 4.0
 

@@ -8,13 +8,12 @@ import math
 from typing import Any
 
 import pytest
+from mavlink_peer import BODY_VEL_YAWRATE, SCENARIO, TLOG_PX4, MavClient, of
 from pymavlink import mavutil
-from test_plant_client import SCENARIO, TLOG_PX4, MavClient, mavlink, of
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_bridge import Plant, PlantConfig, load_scenario
 from sim_bridge.scenario import Event
-
-BODY_VEL_YAWRATE = 0x05C7
 
 
 def recorded_px4_heartbeats() -> set[tuple[int, int]]:

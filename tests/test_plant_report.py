@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_plant_client import SCENARIO, free_udp_port
+from mavlink_peer import SCENARIO, free_udp_port
 
 from sim_bridge.report import GroundTruth, Sample
 from sim_bridge.target import TargetTruth

@@ -11,11 +11,7 @@ import socket
 from typing import Any
 
 os.environ["MAVLINK20"] = "1"
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from test_faults import (
-    App,
-    FaultRelay,
-    Plant,
+from flights import (
     app_port,
     at_plant_time,
     autopilot_codec,
@@ -23,8 +19,12 @@ from test_faults import (
     paper_config,
     short_turn,
 )
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion.app import App
 from companion.cmd_demo import paper_bounds, violations
+from sim_bridge import Plant
+from sim_bridge.faults import FaultRelay
 
 
 class Stranger:

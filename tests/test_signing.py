@@ -9,19 +9,14 @@ signature block) still holds. After it, genuine packets of that stream look like
 from __future__ import annotations
 
 import os
-import struct
 from typing import Any
 
 os.environ["MAVLINK20"] = "1"
 import pytest
+from mavlink_peer import KEY, OTHER_KEY, MavClient, forge_newer, px4_plant
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from test_plant_client import MavClient, px4_plant
 
 from sim_bridge import Plant, signing
-
-KEY = bytes(range(32))
-OTHER_KEY = bytes(32 * [7])
-ONE_HOUR = 360_000_000  # signing-timestamp units (10 us)
 
 
 def signed_codec(key: bytes, sysid: int = 1, compid: int = 1, link_id: int = 0) -> Any:
@@ -39,15 +34,6 @@ def stock_receiver(key: bytes) -> Any:
     mav.signing.secret_key = key
     mav.signing.timestamp = signing.timestamp_now()
     return mav
-
-
-def forge_newer(genuine: bytes, ahead: int = ONE_HOUR) -> bytes:
-    """The genuine packet with its signature timestamp moved ahead; the signature is now wrong."""
-    buf = bytearray(genuine)
-    tlow, thigh = struct.unpack("<IH", buf[-12:-6])
-    ts = tlow + (thigh << 32) + ahead
-    buf[-12:-6] = struct.pack("<IH", ts & 0xFFFFFFFF, ts >> 32)
-    return bytes(buf)
 
 
 def heartbeat(mav: Any) -> bytes:

@@ -11,14 +11,17 @@ from typing import Any
 
 os.environ["MAVLINK20"] = "1"
 import pytest
+from flights import at_plant_time, fly_relayed, paper_config, short_turn
+from mavlink_peer import KEY, OTHER_KEY, forge_newer
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
-from test_faults import App, FaultRelay, Plant, at_plant_time, fly_relayed, paper_config, short_turn
-from test_signing import KEY, OTHER_KEY, forge_newer
 
 from companion import cli
+from companion.app import App
 from companion.cmd_demo import paper_bounds, violations
 from companion.config import Config
 from companion.link import signing
+from sim_bridge import Plant
+from sim_bridge.faults import FaultRelay
 
 AUTOPILOT_STREAM = (0, 1, 1)  # link id, sysid, compid of the plant's autopilot
 
