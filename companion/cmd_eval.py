@@ -8,9 +8,13 @@ from pathlib import Path
 
 from companion import baselines, evaluation
 from companion.errors import RuntimeFailure, UsageError
-from sim_bridge.scenario import load_scenario
+from sim_bridge.scenario import load_scenario, scenario_dirs
 
-DEFAULT_SUITE = Path(__file__).resolve().parents[1] / "scenarios" / "suite"
+# The source tree's suite, else the installed copy (the Docker image puts it under /etc).
+DEFAULT_SUITE = next(
+    (d / "suite" for d in scenario_dirs() if (d / "suite").is_dir()),
+    Path(__file__).resolve().parents[1] / "scenarios" / "suite",
+)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

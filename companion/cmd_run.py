@@ -18,6 +18,8 @@ from companion.link.url import parse_url
 from companion.telemetry import Telemetry
 from companion.tracker import Tracker
 
+log = logging.getLogger("companion")
+
 BACKENDS = ("pymavlink", "mavsdk")
 
 
@@ -90,6 +92,13 @@ def run(args: argparse.Namespace) -> int:
     setup_logging(args.verbose)
     bringup = Bringup(args.takeoff) if args.arm else None
     app = make_app(cfg, args.backend, args.detections, args.engage, log_dir, bringup)
+    # Until a HEARTBEAT arrives nothing else is logged: say what is awaited, and where.
+    log.info(
+        "waiting for the autopilot (sysid %d, compid %d) on %s",
+        cfg.vehicle.sysid,
+        cfg.vehicle.compid,
+        cfg.vehicle.connect,
+    )
     return asyncio.run(app.run())
 
 

@@ -503,7 +503,9 @@ class Tracker:
         named_due = lp.t_s - self.last_named_t_s >= 1.0 / tm.named_value_rate_hz - 1e-3
         if target is not None and tm.named_value_float and named_due:
             self.last_named_t_s = lp.t_s
-            values = (("d", geo.distance), ("e1", geo.e1), ("e2", geo.e2))
+            values = tuple(
+                (k, v) for k, v in (("d", geo.distance), ("e1", geo.e1), ("e2", geo.e2)) if math.isfinite(v)
+            )
             out.append(NamedValues(lp.time_boot_ms, values))
         if self.cfg.tracker.gimbal == "track" and target is not None:
             out += self._point_gimbal(lp.t_s, pose, target)
