@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import csv
 import math
+import operator
 import sys
 from collections import deque
-from dataclasses import astuple, fields
+from dataclasses import fields
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -22,6 +23,8 @@ CSV_NAME = "controller.csv"
 TLOG_NAME = "mavlink.tlog"
 STATUS_PERIOD_S = 0.25
 CSV_COLUMNS = tuple(f.name for f in fields(Record))
+# One CSV row per control step: plain attribute reads (dataclasses.astuple deep-copies each field).
+_ROW = operator.attrgetter(*CSV_COLUMNS)
 
 
 class SetpointRate:
@@ -57,7 +60,7 @@ class Telemetry:
 
     def record(self, rec: Record, wall_s: float) -> None:
         if self._csv is not None:
-            self._csv.writerow(astuple(rec))
+            self._csv.writerow(_ROW(rec))
         if self.live and wall_s - self._last_status_wall_s >= STATUS_PERIOD_S:
             self._last_status_wall_s = wall_s
             self.stream.write("\r" + status_line(rec, self.rate.hz(wall_s)) + "\x1b[K")
