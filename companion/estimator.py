@@ -333,10 +333,11 @@ class TargetEstimator:
             with np.errstate(all="ignore"):  # a non-finite result is caught just below
                 if t_s > track.t_s:
                     bank.predict(t_s - track.t_s)
+                # the position block is the same in both states (identity rows in both
+                # Jacobians), and a non-finite Cartesian P makes the polar one non-finite
                 xp, Pp = bank.polar()
-                _, P_cart = bank.cartesian()
-            ok = _finite(xp, Pp) and bool(np.all(np.isfinite(P_cart)))
-            pos_sigma = self._pos_sigma_m(P_cart) if ok else math.nan
+            ok = _finite(xp, Pp)
+            pos_sigma = self._pos_sigma_m(Pp) if ok else math.nan
         except (np.linalg.LinAlgError, ValueError, OverflowError):
             ok, pos_sigma = False, math.nan
         finally:
