@@ -56,7 +56,7 @@ import numpy as np
 from companion import baselines, law, limits
 from companion.config import TrackerConfig
 from companion.controller import OwnMotion
-from companion.estimator import EstimatorParams
+from companion.estimator import EstimatorParams, Measurement, TargetEstimator
 from sim_bridge.scenario import Camera, Scenario, load_scenario, parse_scenario
 from sim_bridge.target import TargetTruth
 from sim_bridge.vehicle import VehicleState
@@ -216,15 +216,11 @@ class EstimatorSource:
     """companion.estimator.TargetEstimator fed with the detections (position and covariance)."""
 
     def __init__(self) -> None:
-        from companion.estimator import TargetEstimator
-
         self.est = TargetEstimator()
 
     def detection(
         self, capture_s: float, north: float, east: float, sigma_m: float, truth: TargetTruth
     ) -> None:
-        from companion.estimator import Measurement
-
         self.est.update(Measurement(capture_s, north, east, np.eye(2) * sigma_m * sigma_m))
 
     def known(self, t_s: float) -> Known | None:
