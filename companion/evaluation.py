@@ -513,8 +513,6 @@ def summarize(results: Iterable[RunResult]) -> list[SummaryRow]:
 def _fmt(key: str, value: float) -> str:
     if key.endswith("fraction"):
         return f"{100.0 * value:.1f}"
-    if key == "lost_events":
-        return f"{value:.2f}"
     return f"{value:.2f}"
 
 
