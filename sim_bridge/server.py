@@ -32,7 +32,7 @@ from typing import Any, cast
 import numpy as np
 import pymap3d
 
-from sim_bridge.autopilot import FLAVOURS, Autopilot, Behaviour, SetpointIn
+from sim_bridge.autopilot import FLAVOURS, Autopilot, SetpointIn
 from sim_bridge.autopilot.base import FORCE_DISARM_MAGIC, mavlink
 from sim_bridge.camera import CameraModel, Detection, in_view
 from sim_bridge.clock import PlantClock, give_passes
@@ -855,8 +855,7 @@ class Plant:
         elif cmd == mavlink.MAV_CMD_NAV_LAND:
             result = ap.request_mode(ap.land_mode, t) if ap.armed else mavlink.MAV_RESULT_DENIED
         elif cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            rtl = next(m for m, b in ap.behaviours.items() if b is Behaviour.RTL)
-            result = ap.request_mode(rtl, t) if ap.armed else mavlink.MAV_RESULT_DENIED
+            result = ap.request_mode(ap.rtl_mode, t) if ap.armed else mavlink.MAV_RESULT_DENIED
         elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
             base, main, sub = _as_int(p[0]), _as_int(p[1]), _as_int(p[2])
             mode = (

@@ -39,6 +39,7 @@ class ArduCopter(Autopilot):
     hold_mode = "LOITER"
     landed_mode = "STABILIZE"
     land_mode = "LAND"
+    rtl_mode = "RTL"
     arm_failed_result = mavlink.MAV_RESULT_FAILED
     flight_sw_version = (4 << 24) | (5 << 16) | (7 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL  # 4.5.7
     acks_set_mode = True  # GCS_Common.cpp: COMMAND_ACK with command = MAVLINK_MSG_ID_SET_MODE

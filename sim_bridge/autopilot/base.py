@@ -92,6 +92,7 @@ class Autopilot(ABC):
     hold_mode: str  # where start_airborne puts it
     landed_mode: str  # the mode at power-up on the ground
     land_mode: str
+    rtl_mode: str  # where MAV_CMD_NAV_RETURN_TO_LAUNCH puts it
     behaviours: dict[str, Behaviour]
     arm_failed_result: int = mavlink.MAV_RESULT_DENIED
     acks_set_mode: bool = False  # whether a SET_MODE message gets a COMMAND_ACK

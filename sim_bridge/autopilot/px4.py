@@ -58,6 +58,7 @@ class Px4(Autopilot):
     hold_mode = "AUTO.LOITER"
     landed_mode = "AUTO.LOITER"
     land_mode = "AUTO.LAND"
+    rtl_mode = "AUTO.RTL"
     arm_failed_result = mavlink.MAV_RESULT_DENIED
     flight_sw_version = (1 << 24) | (14 << 16) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL  # 1.14.0
     armed_text = "Armed by external command"
