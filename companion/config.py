@@ -16,13 +16,14 @@ from typing import Any
 
 from companion.baselines import NAMES
 from companion.errors import UsageError
+from companion.estimator import MODELS
 from companion.law import LawParams
 from companion.limits import LimitParams
 from companion.link import signing
 
 AUTOPILOTS = ("auto", "px4", "ardupilot")
 LAWS = NAMES  # companion.baselines: the paper's law and the baselines
-ESTIMATOR_MODELS = ("imm", "ctrv")
+ESTIMATOR_MODELS = MODELS  # companion.estimator: the filter banks it can run
 GIMBAL_MODES = ("fixed", "track")
 ENGAGE_POLICIES = ("pilot", "auto")
 
