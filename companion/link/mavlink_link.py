@@ -161,7 +161,7 @@ class MavlinkLink:
                 continue
             self.counters["rx_messages"] += 1
             if self.tlog is not None:
-                self.tlog.write(bytes(buf))
+                self.tlog.write(buf)
             self.on_message(msg, addr)
         return True
 

@@ -8,6 +8,8 @@ import time
 from pathlib import Path
 from typing import BinaryIO
 
+_STAMP = struct.Struct(">Q")
+
 
 class TlogWriter:
     """Append packets in and out of a link to one file."""
@@ -16,8 +18,10 @@ class TlogWriter:
         path.parent.mkdir(parents=True, exist_ok=True)
         self._f: BinaryIO = path.open("wb")
 
-    def write(self, packet: bytes) -> None:
-        self._f.write(struct.pack(">Q", int(time.time() * 1e6)) + packet)
+    def write(self, packet: bytes | bytearray) -> None:
+        # Two buffered writes: no stamp + packet concatenation, no copy of a bytearray.
+        self._f.write(_STAMP.pack(int(time.time() * 1e6)))
+        self._f.write(packet)
 
     def close(self) -> None:
         self._f.close()
