@@ -174,7 +174,9 @@ class _UdpLink(asyncio.DatagramProtocol):
     def send(self, buf: bytes) -> None:
         if self.transport is None or self.transport.is_closing():
             return
-        for addr in (*self.remotes, *self.peers):
+        for addr in self.remotes:
+            self.transport.sendto(buf, addr)
+        for addr in self.peers:
             self.transport.sendto(buf, addr)
 
 
