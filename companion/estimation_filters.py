@@ -195,10 +195,6 @@ class ImmTrack:
     def polar(self) -> tuple[Vector, Matrix]:
         return cartesian_to_polar(*self.cartesian())
 
-    def mode_probabilities(self) -> Vector:
-        assert self.imm is not None
-        return self.imm.mu
-
 
 def _ctrv_mean(sigmas: Matrix, Wm: Vector) -> Vector:
     """Weighted mean of sigma points with the heading averaged on the circle."""
