@@ -772,6 +772,8 @@ class Plant:
         self._check_waiters()
 
     def _check_waiters(self) -> None:
+        if not self._waiters:
+            return  # the usual case, per step and per input: no copy of an empty list
         for predicate, fut in list(self._waiters):
             if not fut.done() and predicate(self):
                 fut.set_result(None)
