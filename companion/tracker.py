@@ -205,6 +205,7 @@ class Tracker:
         self.attitude: ev.Attitude | None = None
         self.gimbal: ev.GimbalAttitude | None = None
         self.home: ev.HomePosition | None = None
+        self.geo_home: detections.Home | None = None  # the same home, as geo detections take it
         self.poses: deque[_Pose] = deque()
         self.prev_cmd: limits.Command | None = None
         self.controller = make_controller(cfg.law_name, cfg.law, cfg.limits)
@@ -281,6 +282,7 @@ class Tracker:
     def on_home(self, h: ev.HomePosition) -> list[Action]:
         first = self.home is None
         self.home = h
+        self.geo_home = detections.Home(h.lat_deg, h.lon_deg, h.alt_m, h.north_m, h.east_m, h.down_m)
         return [Notice(f"home {h.lat_deg:.7f} {h.lon_deg:.7f} {h.alt_m:.1f} m")] if first else []
 
     def on_gimbal(self, g: ev.GimbalAttitude) -> list[Action]:
@@ -320,15 +322,8 @@ class Tracker:
                 m = detections.image_point_to_measurement(
                     t_s, det.point_x, det.point_y, r, pose, cam, self._home_down_m()
                 )
-        elif self.home is not None:
-            home = detections.Home(
-                self.home.lat_deg,
-                self.home.lon_deg,
-                self.home.alt_m,
-                self.home.north_m,
-                self.home.east_m,
-                self.home.down_m,
-            )
+        elif self.geo_home is not None:
+            home = self.geo_home
             if isinstance(det, ev.GeoDetection):
                 m = detections.geo_to_measurement(
                     self._capture_time(),
@@ -379,10 +374,11 @@ class Tracker:
         self.vehicle_t_s = lp.t_s
         self.last_state_wall_s = wall_s
         att = self.attitude
-        roll, pitch, yaw = (att.roll_rad, att.pitch_rad, att.yaw_rad) if att else (0.0, 0.0, 0.0)
         if att is None:
             return out  # no heading yet: the law cannot run
-        pose = detections.VehiclePose(lp.north_m, lp.east_m, lp.down_m, roll, pitch, yaw)
+        pose = detections.VehiclePose(
+            lp.north_m, lp.east_m, lp.down_m, att.roll_rad, att.pitch_rad, att.yaw_rad
+        )
         self.poses.append(_Pose(lp.t_s, pose))
         while self.poses and self.poses[0].t_s < lp.t_s - POSE_HISTORY_S:
             self.poses.popleft()
