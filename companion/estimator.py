@@ -241,9 +241,9 @@ class TargetEstimator:
         a, b, c = float(P[0, 0]), float(P[0, 1]), float(P[1, 1])
         return math.sqrt(max(0.5 * (a + c) + math.hypot(0.5 * (a - c), b), 0.0))
 
-    def _lost(self, track: _Track, t_s: float, P_cart: Matrix) -> bool:
+    def _lost(self, age_s: float, pos_sigma_m: float) -> bool:
         p = self.params
-        return t_s - track.t_s > p.lost_after_s or self._pos_sigma_m(P_cart) > p.lost_pos_sigma_m
+        return age_s > p.lost_after_s or pos_sigma_m > p.lost_pos_sigma_m
 
     def _non_finite_reset(self) -> None:
         self.counters["resets"] += 1
@@ -284,7 +284,7 @@ class TargetEstimator:
             return "reinitialised"
         _, P_cart = bank.cartesian()
         gate = self._gate_pos_vel if z.size == 4 else self._gate_pos
-        if self._lost(track, t_s, P_cart):
+        if self._lost(t_s - track.t_s, self._pos_sigma_m(P_cart)):
             if d2 > gate or float(np.hypot(*y[:2])) > self.params.reinit_distance_m:
                 self._start(z, R, t_s)
                 return "reinitialised"
@@ -346,7 +346,7 @@ class TargetEstimator:
             self._non_finite_reset()
             return None
         age_s = t_s - track.t_s
-        is_lost = age_s > p.lost_after_s or pos_sigma > p.lost_pos_sigma_m
+        is_lost = self._lost(age_s, pos_sigma)
         heading_valid = self._heading_valid(xp, Pp) and not is_lost
         heading = float(xp[PSI])
         slow = xp[V] < p.min_speed_m_s
