@@ -24,7 +24,6 @@ MODES: dict[str, int] = {
     "BRAKE": 17,
 }
 GUID_TIMEOUT_S = 3.0
-ARMABLE_MODES = ("STABILIZE", "ALT_HOLD", "GUIDED", "LOITER", "POSHOLD")
 _POSITION_MODES = ("GUIDED", "LOITER", "RTL", "POSHOLD", "BRAKE")
 
 
@@ -41,6 +40,7 @@ class ArduCopter(Autopilot):
     land_mode = "LAND"
     rtl_mode = "RTL"
     arm_failed_result = mavlink.MAV_RESULT_FAILED
+    armable_modes = ("STABILIZE", "ALT_HOLD", "GUIDED", "LOITER", "POSHOLD")
     flight_sw_version = (4 << 24) | (5 << 16) | (7 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL  # 4.5.7
     acks_set_mode = True  # GCS_Common.cpp: COMMAND_ACK with command = MAVLINK_MSG_ID_SET_MODE
     armed_text = "Arming motors"
@@ -127,9 +127,6 @@ class ArduCopter(Autopilot):
         self.taking_off = False
         st = self.vehicle.state
         self.setpoint = Setpoint(0.0, st.north, st.east, self.takeoff_down_m, None, None, None, None, 0.0)
-
-    def can_arm(self) -> bool:
-        return self.on_ground and self.mode in ARMABLE_MODES
 
     def active_setpoint(self, t_s: float) -> Setpoint | None:
         sp = self.setpoint

@@ -94,6 +94,7 @@ class Autopilot(ABC):
     land_mode: str
     rtl_mode: str  # where MAV_CMD_NAV_RETURN_TO_LAUNCH puts it
     behaviours: dict[str, Behaviour]
+    armable_modes: tuple[str, ...]  # modes an arm command is allowed in, on the ground
     arm_failed_result: int = mavlink.MAV_RESULT_DENIED
     acks_set_mode: bool = False  # whether a SET_MODE message gets a COMMAND_ACK
     flight_sw_version: int  # AUTOPILOT_VERSION: major << 24 | minor << 16 | patch << 8 | type
@@ -142,9 +143,9 @@ class Autopilot(ABC):
     def takeoff(self, param7: float, t_s: float) -> int:
         """MAV_CMD_NAV_TAKEOFF; returns the MAV_RESULT."""
 
-    @abstractmethod
     def can_arm(self) -> bool:
-        """Whether arming in the current mode is allowed."""
+        """Whether arming now is allowed: on the ground, in an armable mode."""
+        return self.on_ground and self.mode in self.armable_modes
 
     @abstractmethod
     def active_setpoint(self, t_s: float) -> Setpoint | None:

@@ -59,7 +59,7 @@ class Px4(Autopilot):
     landed_mode = "AUTO.LOITER"
     land_mode = "AUTO.LAND"
     rtl_mode = "AUTO.RTL"
-    arm_failed_result = mavlink.MAV_RESULT_DENIED
+    armable_modes = ("AUTO.LOITER", "POSCTL", "ALTCTL", "MANUAL", "STABILIZED")
     flight_sw_version = (1 << 24) | (14 << 16) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL  # 1.14.0
     armed_text = "Armed by external command"
     disarmed_text = "Disarmed by external command"
@@ -129,9 +129,6 @@ class Px4(Autopilot):
         self.set_mode("AUTO.TAKEOFF")
         self.takeoff_down_m = self.ground_down_m - height
         return mavlink.MAV_RESULT_ACCEPTED
-
-    def can_arm(self) -> bool:
-        return self.on_ground and self.mode in ("AUTO.LOITER", "POSCTL", "ALTCTL", "MANUAL", "STABILIZED")
 
     def active_setpoint(self, t_s: float) -> Setpoint | None:
         return self.setpoint
