@@ -92,9 +92,6 @@ class ArduCopter(Autopilot):
     def takes_setpoints_now(self) -> bool:
         return self.mode == "GUIDED"
 
-    def mode_entry_result(self, mode: str, t_s: float) -> int:
-        return mavlink.MAV_RESULT_ACCEPTED
-
     def set_mode(self, mode: str) -> None:
         if mode != self.mode:
             self.setpoint = None  # entering GUIDED starts from a hover, not an old command

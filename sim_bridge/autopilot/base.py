@@ -135,9 +135,9 @@ class Autopilot(ABC):
     def accepts_frame(self, frame: int) -> bool:
         """Whether SET_POSITION_TARGET_LOCAL_NED in this MAV_FRAME is taken at all."""
 
-    @abstractmethod
     def mode_entry_result(self, mode: str, t_s: float) -> int:
-        """MAV_RESULT for switching to ``mode`` now (before any side effects)."""
+        """MAV_RESULT for switching to ``mode`` now (before any side effects): any mode by default."""
+        return mavlink.MAV_RESULT_ACCEPTED
 
     @abstractmethod
     def takeoff(self, param7: float, t_s: float) -> int:
@@ -147,9 +147,10 @@ class Autopilot(ABC):
         """Whether arming now is allowed: on the ground, in an armable mode."""
         return self.on_ground and self.mode in self.armable_modes
 
-    @abstractmethod
     def active_setpoint(self, t_s: float) -> Setpoint | None:
-        """The setpoint a FOLLOW mode flies now, None for zero velocity (a timeout)."""
+        """The setpoint a FOLLOW mode flies now, None for zero velocity (a timeout); by default
+        the last one taken, however old (a flavour's own loss failsafe ends the mode instead)."""
+        return self.setpoint
 
     @abstractmethod
     def check_failsafes(self, t_s: float) -> None:

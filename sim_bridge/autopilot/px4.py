@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from sim_bridge.autopilot.base import Autopilot, Behaviour, Setpoint, mavlink
+from sim_bridge.autopilot.base import Autopilot, Behaviour, mavlink
 
 # (main mode, sub mode) of px4_custom_mode.h
 MODES: dict[str, tuple[int, int]] = {
@@ -129,9 +129,6 @@ class Px4(Autopilot):
         self.set_mode("AUTO.TAKEOFF")
         self.takeoff_down_m = self.ground_down_m - height
         return mavlink.MAV_RESULT_ACCEPTED
-
-    def active_setpoint(self, t_s: float) -> Setpoint | None:
-        return self.setpoint
 
     def on_takeoff_done(self) -> None:
         self.set_mode("AUTO.LOITER")
