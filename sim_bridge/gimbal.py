@@ -63,7 +63,7 @@ class Gimbal:
             self._pan_rate_cmd = yaw_rate
         return True
 
-    def step(self, dt_s: float, vehicle_yaw_rad: float) -> GimbalPose:
+    def step(self, dt_s: float, vehicle_yaw_rad: float) -> None:
         p = self.pose
         if self._earth_yaw_target is not None:
             pan_target: float | None = math.remainder(self._earth_yaw_target - vehicle_yaw_rad, 2 * math.pi)
@@ -78,7 +78,6 @@ class Gimbal:
         want = (self._tilt_target - p.tilt) / dt_s if self._tilt_target is not None else self._tilt_rate_cmd
         p.tilt_rate = min(max(want, -MAX_TILT_RATE_RAD_S), MAX_TILT_RATE_RAD_S)
         p.tilt = min(max(p.tilt + p.tilt_rate * dt_s, TILT_MIN_RAD), TILT_MAX_RAD)
-        return p
 
 
 def rot_z(a: float) -> np.ndarray:
