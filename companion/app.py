@@ -58,7 +58,6 @@ class App:
         self.readiness = ev.ArmReadiness()
         self.heartbeat_seen = asyncio.Event()
         self.state_changed = asyncio.Event()  # set on every vehicle event the bring-up waits on
-        self.home: ev.HomePosition | None = None
         self.height_m: float | None = None
         self._tasks: set[asyncio.Task[Any]] = set()
         self._mode_tasks: set[asyncio.Task[Any]] = set()
@@ -72,8 +71,7 @@ class App:
         actions: list[tr.Action] = []
         match e:
             case ev.LocalPosition():
-                home_down = self.home.down_m if self.home else 0.0
-                self.height_m = home_down - e.down_m
+                self.height_m = t.home_down_m() - e.down_m
                 actions = t.on_local_position(e, wall_s)
             case ev.Attitude():
                 actions = t.on_attitude(e)
@@ -81,7 +79,6 @@ class App:
                 actions = t.on_heartbeat(e, wall_s)
                 self.heartbeat_seen.set()
             case ev.HomePosition():
-                self.home = e
                 actions = t.on_home(e)
             case ev.GimbalAttitude():
                 actions = t.on_gimbal(e)
@@ -174,7 +171,7 @@ class App:
         flavour = t.flavour
         assert flavour is not None  # set by the first heartbeat
         log.info("bring-up: waiting until %s can arm", flavour.name)
-        await self._wait_for("HOME_POSITION", lambda: self.home is not None, b.timeout_s)
+        await self._wait_for("HOME_POSITION", lambda: t.home is not None, b.timeout_s)
         try:
             await self._wait_for(
                 "ready to arm", lambda: flavour.arm_blocker(self.readiness) is None, b.readiness_wait_s
@@ -203,8 +200,8 @@ class App:
                 log.warning("bring-up: arming refused: %s (attempt %d)", reason, attempt + 1)
                 await asyncio.sleep(1.0)  # let the autopilot's state settle before asking again
                 continue
-            assert self.home is not None
-            ok, reason = await self.backend.takeoff(flavour, b.height_m, self.home.alt_m)
+            assert t.home is not None
+            ok, reason = await self.backend.takeoff(flavour, b.height_m, t.home.alt_m)
             if ok:
                 break
             log.warning("bring-up: takeoff refused: %s (attempt %d)", reason, attempt + 1)

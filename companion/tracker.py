@@ -235,7 +235,7 @@ class Tracker:
     def period_s(self) -> float:
         return 1.0 / self.cfg.tracker.setpoint_rate_hz
 
-    def _home_down_m(self) -> float:
+    def home_down_m(self) -> float:
         return self.home.down_m if self.home is not None else 0.0
 
     # ---- events -------------------------------------------------------------------
@@ -320,7 +320,7 @@ class Tracker:
                 else:
                     r = detections.camera_to_ned_fixed(pose, cam)
                 m = detections.image_point_to_measurement(
-                    t_s, det.point_x, det.point_y, r, pose, cam, self._home_down_m()
+                    t_s, det.point_x, det.point_y, r, pose, cam, self.home_down_m()
                 )
         elif self.geo_home is not None:
             home = self.geo_home
@@ -459,7 +459,7 @@ class Tracker:
         )
         self.prev_cmd, self.prev_yaw = cmd, pose.yaw_rad
         vc = self.cfg.vehicle
-        height_m = self._home_down_m() - pose.down_m
+        height_m = self.home_down_m() - pose.down_m
         vz = -vc.altitude_gain_1_s * (vc.altitude_m - height_m)
         vz = min(max(vz, -vc.max_climb_m_s), vc.max_climb_m_s)
         sp = Setpoint(cmd.vx, cmd.vy, vz, cmd.yaw_rate, lp.time_boot_ms)
@@ -539,7 +539,7 @@ class Tracker:
             return out
         self.last_gimbal_t_s = t_s
         dn, de = target.north - pose.north_m, target.east - pose.east_m
-        height = self._home_down_m() - pose.down_m
+        height = self.home_down_m() - pose.down_m
         pitch = -math.atan2(height, max(math.hypot(dn, de), 1e-3))
         yaw = law.wrap_pi(math.atan2(de, dn) - pose.yaw_rad)
         out.append(GimbalPoint(pitch, yaw))
