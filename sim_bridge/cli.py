@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import math
 import sys
 from collections.abc import Sequence
 
@@ -59,10 +60,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             parse_listen(args.listen)
         for o in args.out or ():
             parse_out(o)
-        if not args.speedup > 0.0 or not args.answer_timeout > 0.0:
-            raise ValueError("--speedup and --answer-timeout must be positive")
-        if args.duration is not None and not args.duration > 0.0:
-            raise ValueError("--duration must be positive")
+        for flag, value in (("--speedup", args.speedup), ("--answer-timeout", args.answer_timeout)):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{flag} {value}: must be a finite number > 0")
+        if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0.0):
+            raise ValueError(f"--duration {args.duration}: must be a finite number > 0")
         config = PlantConfig(
             autopilot=args.autopilot,
             listen=args.listen,

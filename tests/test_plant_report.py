@@ -61,7 +61,10 @@ def test_cli_bad_scenario_and_bad_options_are_one_line_and_exit_2(tmp_path: Path
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "x"\nduration_s = 5.0\n[target]\nnorth = 1.0\nsped = 3\n')
     for args in (("--scenario", str(bad)), ("--scenario", str(tmp_path / "none.toml")),
-                 ("--scenario", str(SCENARIO), "--listen", "serial:/dev/ttyS0")):  # fmt: skip
+                 ("--scenario", str(SCENARIO), "--listen", "serial:/dev/ttyS0"),
+                 ("--scenario", str(SCENARIO), "--speedup", "inf"),
+                 ("--scenario", str(SCENARIO), "--duration", "inf"),
+                 ("--scenario", str(SCENARIO), "--answer-timeout", "nan")):  # fmt: skip
         res = cli(*args)
         assert res.returncode == 2, args
         assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
