@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Iterable
 from typing import Any
 
 from companion.autopilot import events as ev
@@ -20,6 +21,7 @@ ARMED_FLAG = 128  # MAV_MODE_FLAG_SAFETY_ARMED
 MAX_LOCAL_M = 1.0e5  # farther from the local origin than any flight (PX4 resets it on arming)
 MAX_SPEED_M_S = 100.0  # faster than any multicopter or car
 MAX_YAW_RAD = 2.0 * math.pi  # ATTITUDE.yaw is in [-pi, pi]; a little slack for other wrappings
+MAV_COMP_ID_GIMBAL = 154
 
 # Messages from the autopilot vs. messages from a camera or vision component.
 VEHICLE_TYPES = frozenset(
@@ -43,6 +45,26 @@ DETECTION_TYPES = frozenset(
         "GIMBAL_DEVICE_ATTITUDE_STATUS",
     }
 )
+
+
+class SourceFilter:
+    """Whom the vehicle link takes messages from, the same rule in both backends: vehicle
+    types from the autopilot's sysid/compid; detections from the allowed camera compids of
+    the autopilot's system (gimbal attitude also from the autopilot and the gimbal device).
+    The sets are built once: the check runs on every received message."""
+
+    def __init__(self, sysid: int, compid: int, camera_compids: Iterable[int]) -> None:
+        self.sysid = sysid
+        self.compid = compid
+        self._cameras = frozenset(camera_compids)
+        self._gimbal = self._cameras | {compid, MAV_COMP_ID_GIMBAL}
+
+    def from_autopilot(self, sysid: int, compid: int) -> bool:
+        return sysid == self.sysid and compid == self.compid
+
+    def detection_allowed(self, msg_type: str, sysid: int, compid: int) -> bool:
+        allowed = self._gimbal if msg_type == "GIMBAL_DEVICE_ATTITUDE_STATUS" else self._cameras
+        return sysid == self.sysid and compid in allowed
 
 
 # A camera that reports no active track: not an error, nothing to measure.

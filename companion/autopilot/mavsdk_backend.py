@@ -28,12 +28,11 @@ from mavsdk.plugins.mavlink_direct import MavlinkMessage
 from mavsdk.plugins.offboard import VelocityBodyYawspeed
 
 from companion.autopilot.backend import OnEvent
-from companion.autopilot.decode import DETECTION_TYPES, VEHICLE_TYPES, Decoder
+from companion.autopilot.decode import DETECTION_TYPES, VEHICLE_TYPES, Decoder, SourceFilter
 from companion.autopilot.flavours import MAV_CMD_DO_SET_MODE, Flavour
 from companion.autopilot.pymavlink_backend import (
     GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME,
     MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
-    MAV_COMP_ID_GIMBAL,
     RESULT_NAMES,
 )
 from companion.config import Config
@@ -98,6 +97,7 @@ class MavsdkBackend:
             else None
         )
         self.decoder = Decoder()
+        self.sources = SourceFilter(vc.sysid, vc.compid, cfg.camera.compids)
         self.on_event: OnEvent = lambda e, w: None
         self.counts = {"setpoints": 0, "rx_filtered_source": 0, "send_errors": 0}
         self._tasks: list[asyncio.Task[Any]] = []
@@ -139,19 +139,14 @@ class MavsdkBackend:
 
     def _on_direct(self, m: MavlinkMessage) -> None:
         t = m.message_name
-        vc = self.cfg.vehicle
         if t in VEHICLE_TYPES:
-            if (m.system_id, m.component_id) != (vc.sysid, vc.compid):
-                self.counts["rx_filtered_source"] += 1
-                return
+            ok = self.sources.from_autopilot(m.system_id, m.component_id)
         elif t in DETECTION_TYPES:
-            allowed = set(self.cfg.camera.compids)
-            if t == "GIMBAL_DEVICE_ATTITUDE_STATUS":
-                allowed |= {vc.compid, MAV_COMP_ID_GIMBAL}
-            if m.system_id != vc.sysid or m.component_id not in allowed:
-                self.counts["rx_filtered_source"] += 1
-                return
+            ok = self.sources.detection_allowed(t, m.system_id, m.component_id)
         else:
+            return
+        if not ok:
+            self.counts["rx_filtered_source"] += 1
             return
         try:
             msg = DirectMessage(m)

@@ -19,7 +19,7 @@ from typing import Any
 
 from companion.autopilot import events as ev
 from companion.autopilot.backend import OnEvent
-from companion.autopilot.decode import DETECTION_TYPES, VEHICLE_TYPES, Decoder
+from companion.autopilot.decode import DETECTION_TYPES, VEHICLE_TYPES, Decoder, SourceFilter
 from companion.autopilot.flavours import MAV_CMD_DO_SET_MODE, Flavour
 from companion.config import Config
 from companion.link.mavlink_link import MavlinkLink, mavlink2
@@ -30,7 +30,6 @@ from companion.tracker import GimbalPoint, NamedValues, Setpoint
 
 MAV_FRAME_BODY_NED = 8
 TYPE_MASK_VEL_YAWRATE = 0x05C7
-MAV_COMP_ID_GIMBAL = 154
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_ACTIVE = 4
@@ -99,6 +98,7 @@ class PymavlinkBackend:
             else None
         )
         self.decoder = Decoder()
+        self.sources = SourceFilter(vc.sysid, vc.compid, cfg.camera.compids)
         self.on_event: OnEvent = lambda e, w: None
         self.filtered = 0
         self.wrong_address = 0  # autopilot ids from an address that is not the autopilot's
@@ -110,10 +110,6 @@ class PymavlinkBackend:
         self.gimbal_compid = vc.compid  # the gimbal manager: the autopilot, unless it says
 
     # ---- receive -------------------------------------------------------------------
-
-    def _from_autopilot(self, msg: Any) -> bool:
-        vc = self.cfg.vehicle
-        return msg.get_srcSystem() == vc.sysid and msg.get_srcComponent() == vc.compid
 
     def _from_peer(self, addr: Address, heartbeat: bool) -> bool:
         """Whether a message with the autopilot's ids came from the autopilot's address.
@@ -134,7 +130,7 @@ class PymavlinkBackend:
     def _on_vehicle_msg(self, msg: Any, addr: Address) -> None:
         t = msg.get_type()
         if t in VEHICLE_TYPES:
-            if not self._from_autopilot(msg):
+            if not self.sources.from_autopilot(msg.get_srcSystem(), msg.get_srcComponent()):
                 self.filtered += 1
                 return
             if not self._from_peer(addr, t == "HEARTBEAT"):
@@ -144,11 +140,7 @@ class PymavlinkBackend:
                 self._streams_requested = True
                 self._spawn(self._request_streams())
         elif t in DETECTION_TYPES:
-            src_c = msg.get_srcComponent()
-            allowed = set(self.cfg.camera.compids)
-            if t == "GIMBAL_DEVICE_ATTITUDE_STATUS":
-                allowed |= {self.cfg.vehicle.compid, MAV_COMP_ID_GIMBAL}
-            if msg.get_srcSystem() != self.cfg.vehicle.sysid or src_c not in allowed:
+            if not self.sources.detection_allowed(t, msg.get_srcSystem(), msg.get_srcComponent()):
                 self.filtered += 1
                 return
         else:
