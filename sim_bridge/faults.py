@@ -138,7 +138,8 @@ class FaultRelay:
             self._reordered = data  # goes out after the next datagram
             self.counters["reordered"] += 1
             return
-        copies = f.storm.get(message_id(data) or -1, 1)
+        msg_id = message_id(data)  # 0 is HEARTBEAT, so test for None, not falsiness
+        copies = f.storm.get(msg_id, 1) if msg_id is not None else 1
         if f.duplicate_p and self.rng.random() < f.duplicate_p:
             copies += 1
             self.counters["duplicated"] += 1
