@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 from companion.autopilot import events as ev
@@ -85,13 +85,17 @@ class Decoder:
 
     def __init__(self) -> None:
         self.counters: Counter[str] = Counter()
+        # Looked up once, not by building the method name on every message.
+        self._handlers: dict[str, Callable[[Any], ev.Event | None]] = {
+            t: getattr(self, "_" + t.lower()) for t in VEHICLE_TYPES | DETECTION_TYPES
+        }
 
     def _drop(self, why: str) -> None:
         self.counters[why] += 1
 
     def decode(self, msg: Any) -> ev.Event | None:
         t = msg.get_type()
-        handler = getattr(self, "_" + t.lower(), None)
+        handler = self._handlers.get(t)
         if handler is None:
             return None
         out = handler(msg)
