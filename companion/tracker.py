@@ -415,7 +415,8 @@ class Tracker:
         out: list[Action] = []
         self.counters.control_steps += 1
         mode, est = self._target_mode(lp.t_s)
-        if self.mode != Mode.PILOT:  # PILOT with retake_control: stream, keep the mode
+        # PILOT with retake_control: stream, keep the mode. The reason only on a change.
+        if self.mode != Mode.PILOT and mode != self.mode:
             why = {
                 Mode.TRACK: "target acquired" if self.mode == Mode.WAIT_TARGET else "reacquired",
                 Mode.COAST: "no detection; following the prediction",
