@@ -149,7 +149,8 @@ class App:
         period = self.tracker.period_s
         while True:
             await asyncio.sleep(period)  # the watchdog's own period (wall clock by design)
-            self.execute(self.tracker.on_timer(time.monotonic()), time.monotonic())
+            now = time.monotonic()
+            self.execute(self.tracker.on_timer(now), now)
 
     # ---- bring-up (SITL: --arm --takeoff) ---------------------------------------------
 
