@@ -100,7 +100,7 @@ class MavsdkBackend:
         self.sources = SourceFilter(vc.sysid, vc.compid, cfg.camera.compids)
         self.on_event: OnEvent = lambda e, w: None
         self.counts = {"setpoints": 0, "rx_filtered_source": 0, "send_errors": 0}
-        self._tasks: list[asyncio.Task[Any]] = []
+        self._tasks: set[asyncio.Task[Any]] = set()  # every send is one: done ones leave
         self._ms: Mavsdk | None = None
         self._offboard: OffboardAsync | None = None
         self._action: ActionAsync | None = None
@@ -110,7 +110,9 @@ class MavsdkBackend:
         self._ready = asyncio.Event()
 
     def _spawn(self, coro: Any) -> None:
-        self._tasks.append(asyncio.get_running_loop().create_task(coro))
+        task = asyncio.get_running_loop().create_task(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
 
     async def start(self, on_event: OnEvent) -> None:
         self.on_event = on_event
@@ -171,9 +173,10 @@ class MavsdkBackend:
             self.on_event(e, time.monotonic())
 
     async def close(self) -> None:
-        for t in self._tasks:
+        tasks = list(self._tasks)
+        for t in tasks:
             t.cancel()
-        for t in self._tasks:
+        for t in tasks:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await t
         if self.det_link is not None:
