@@ -1,9 +1,13 @@
 """Synthetic detection tracks for the estimator's tests and benchmark (one source for both).
 
 The truth comes from the plant's code (sim_bridge.models.target), not the estimator's; detections
-are the truth at 15 Hz plus seeded noise, with optional dropouts, latency and outliers.
+are the truth at 15 Hz (or the rate asked for) plus seeded noise, with optional dropouts, latency
+and outliers. ``image_detections`` goes through the app's image path instead: the plant's camera
+projects the car into a fixed camera on a following vehicle, and
+companion.estimation.detections puts the pixel back on the ground from an attitude with noise,
+so the position noise grows with range as it does in flight.
 ``run`` feeds them to a TargetEstimator the way the app does (a detection is fused when it
-arrives, the estimate is asked for "now") and records the errors at every 15 Hz tick.
+arrives, the estimate is asked for "now") and records the errors at every tick.
 """
 
 from __future__ import annotations
@@ -14,8 +18,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from companion.config import CameraConfig
+from companion.estimation import detections as app_detections
 from companion.estimation.estimator import EstimatorParams, Measurement, TargetEstimator
+from sim_bridge.models.camera import project
+from sim_bridge.models.gimbal import GimbalPose
 from sim_bridge.models.target import Segment, TargetModel, TargetTruth, sample_track
+from sim_bridge.models.vehicle import VehicleState
+from sim_bridge.scenario import Camera
 
 RATE_HZ = 15.0
 DT_S = 1.0 / RATE_HZ
@@ -78,6 +88,38 @@ def occlusion() -> TargetModel:
     )
 
 
+def _double_lane_change(speed_m_s: float, yaw_rate_deg_s: float, leg_s: float) -> list[Segment]:
+    """Out and back into the lane: +w for leg_s, -w for 2 leg_s, +w for leg_s (heading back to 0)."""
+    w = math.radians(yaw_rate_deg_s)
+    return [Segment(leg_s, speed_m_s, w), Segment(2.0 * leg_s, speed_m_s, -w), Segment(leg_s, speed_m_s, w)]
+
+
+def lane_change(speed_m_s: float, yaw_rate_deg_s: float, leg_s: float) -> TargetModel:
+    """An evasive car: 6 s straight, a double lane change, 3 s straight, the mirrored one, 4 s on."""
+    legs = [Segment(6.0, speed_m_s), *_double_lane_change(speed_m_s, yaw_rate_deg_s, leg_s)]
+    legs += [Segment(3.0, speed_m_s), *_double_lane_change(speed_m_s, -yaw_rate_deg_s, leg_s)]
+    legs.append(Segment(4.0, speed_m_s))
+    return TargetModel(0.0, 0.0, math.radians(30.0), legs)
+
+
+def lane_change_12() -> TargetModel:
+    """12 m/s, +-60 deg/s (0.75 s, 1.5 s, 0.75 s): scenarios/suite/lane-change-12ms-60dps.toml's car."""
+    return lane_change(12.0, 60.0, 0.75)
+
+
+def lane_change_8() -> TargetModel:
+    """8 m/s, +-40 deg/s (1 s, 2 s, 1 s): scenarios/suite/lane-change-8ms-40dps.toml's car."""
+    return lane_change(8.0, 40.0, 1.0)
+
+
+def brake_in_curve() -> TargetModel:
+    """11 m/s into a 30 deg/s curve, braking at 6 m/s^2 to 2 m/s in it, out at 3 m/s^2 to 8 m/s."""
+    w = math.radians(30.0)
+    legs = [Segment(6.0, 11.0), Segment(4.0, 2.0, w, accel=6.0), Segment(2.0, 2.0, w),
+            Segment(6.0, 8.0, accel=3.0)]  # fmt: skip
+    return TargetModel(0.0, 0.0, math.radians(-45.0), legs)
+
+
 TRACKS: dict[str, tuple[Callable[[], TargetModel], float]] = {
     "straight": (straight, 20.0),
     "sudden_turn": (sudden_turn, 20.0),
@@ -85,6 +127,9 @@ TRACKS: dict[str, tuple[Callable[[], TargetModel], float]] = {
     "stop_and_go": (stop_and_go, 20.0),
     "acceleration": (acceleration, 18.0),
     "occlusion": (occlusion, 20.0),
+    "lane_change_8": (lane_change_8, 21.0),
+    "lane_change_12": (lane_change_12, 19.0),
+    "brake_in_curve": (brake_in_curve, 18.0),
 }
 
 
@@ -108,9 +153,9 @@ class Detection:
     is_outlier: bool
 
 
-def truth_of(track: str) -> list[TargetTruth]:
+def truth_of(track: str, rate_hz: float = RATE_HZ) -> list[TargetTruth]:
     make, duration_s = TRACKS[track]
-    return sample_track(make(), duration_s, DT_S)
+    return sample_track(make(), duration_s, 1.0 / rate_hz)
 
 
 def detections(
@@ -134,6 +179,95 @@ def detections(
         m = Measurement(t_s=s.t_s, north=n, east=e, cov_pos=cov)
         out.append(Detection(s.t_s + deg.latency_s, m, false_hit))
     return out
+
+
+# The image path: the suite's camera (scenarios/suite, companion.evaluation.harness._SUITE_CAMERA),
+# fixed to the nose of a vehicle that follows the car at R, and the app's default calibration.
+IMAGE_CAMERA = Camera(source="image", rate_hz=10.0, latency_s=0.08, noise_px=2.0, hfov_deg=80.0,
+                      vfov_deg=50.0, pan_deg=0.0, tilt_deg=45.0)  # fmt: skip
+APP_CAMERA = CameraConfig(hfov_deg=80.0, vfov_deg=50.0, tilt_deg=45.0, noise_px=2.0, attitude_noise_deg=1.0)
+FOLLOW_R_M = 10.0
+FOLLOW_ALT_M = 10.0
+FOLLOW_GAIN_1_S = 1.0  # velocity command per metre off the station behind the car, 1/s
+FOLLOW_TAU_S = 0.5  # the vehicle's velocity loop: acceleration = velocity error / tau
+FOLLOW_MAX_ACCEL_M_S2 = 5.0  # the suite's airframe (scenarios/suite: max_accel)
+_VEHICLE_DT_S = 0.02  # 50 Hz, the autopilot's state rate
+_G = 9.81
+
+
+def _follower(
+    car: TargetModel, duration_s: float, follow_r_m: float = FOLLOW_R_M
+) -> list[tuple[TargetTruth, VehicleState]]:
+    """The car and a multicopter holding station R behind it at 50 Hz: the car's velocity fed
+    forward plus a proportional pull to the station, through a velocity loop with bounded
+    acceleration; nose on the car, tilted by its acceleration as a multicopter is."""
+    truth = sample_track(car, duration_s, _VEHICLE_DT_S)
+
+    def station(s: TargetTruth) -> np.ndarray:
+        return np.array([s.north, s.east]) - follow_r_m * np.array([math.cos(s.heading), math.sin(s.heading)])
+
+    def car_velocity(s: TargetTruth) -> np.ndarray:
+        return s.speed * np.array([math.cos(s.heading), math.sin(s.heading)])
+
+    pos, vel = station(truth[0]), car_velocity(truth[0])
+    out = []
+    for s in truth:
+        cmd = car_velocity(s) + FOLLOW_GAIN_1_S * (station(s) - pos)
+        acc = (cmd - vel) / FOLLOW_TAU_S
+        norm = float(np.hypot(*acc))
+        if norm > FOLLOW_MAX_ACCEL_M_S2:
+            acc *= FOLLOW_MAX_ACCEL_M_S2 / norm
+        yaw = math.atan2(s.east - pos[1], s.north - pos[0])
+        fwd = acc[0] * math.cos(yaw) + acc[1] * math.sin(yaw)
+        right = -acc[0] * math.sin(yaw) + acc[1] * math.cos(yaw)
+        v = VehicleState(north=float(pos[0]), east=float(pos[1]), down=-FOLLOW_ALT_M,
+                         roll=math.atan2(right, _G), pitch=-math.atan2(fwd, _G), yaw=yaw)  # fmt: skip
+        out.append((s, v))
+        vel = vel + acc * _VEHICLE_DT_S
+        pos = pos + vel * _VEHICLE_DT_S
+    return out
+
+
+def image_detections(
+    car: TargetModel,
+    duration_s: float,
+    seed: int,
+    follow_r_m: float = FOLLOW_R_M,
+    cam: Camera = IMAGE_CAMERA,
+    app_cam: CameraConfig = APP_CAMERA,
+) -> tuple[list[TargetTruth], list[Detection]]:
+    """The car seen by the camera of a follower follow_r_m behind it, at cam.rate_hz, as the app
+    turns it into measurements.
+
+    The plant's camera model projects the car's ground point (pixel noise cam.noise_px); the
+    app's detections module puts it back on the ground from the attitude the autopilot reports,
+    which is off by app_cam.attitude_noise_deg (1 sigma, each axis), the capture time known
+    (from the gimbal's time stamp) and the detection arriving cam.latency_s later. Frames where
+    the car is outside the picture are missing. Returns the truth at the frame times and the
+    detections in arrival order.
+    """
+    rng = np.random.default_rng(seed)
+    every = round(1.0 / (cam.rate_hz * _VEHICLE_DT_S))
+    mount = GimbalPose(math.radians(cam.pan_deg), math.radians(cam.tilt_deg))
+    att_sigma = math.radians(app_cam.attitude_noise_deg)
+    truth, out = [], []
+    for s, v in _follower(car, duration_s, follow_r_m)[::every]:
+        truth.append(s)
+        noise_px = rng.normal(0.0, cam.noise_px, 2)
+        att_err = rng.normal(0.0, att_sigma, 3)
+        px = project(cam, v, mount, s.north, s.east, 0.0)
+        if px is None:
+            continue
+        u, w = px[0] + noise_px[0] / cam.width_px, px[1] + noise_px[1] / cam.height_px
+        if not (0.0 <= u <= 1.0 and 0.0 <= w <= 1.0):
+            continue
+        pose = app_detections.VehiclePose(v.north, v.east, v.down, v.roll + att_err[0],
+                                          v.pitch + att_err[1], v.yaw + att_err[2])  # fmt: skip
+        r = app_detections.camera_to_ned_fixed(pose, app_cam)
+        m = app_detections.image_point_to_measurement(s.t_s, u, w, r, pose, app_cam)
+        if m is not None:
+            out.append(Detection(s.t_s + cam.latency_s, m, False))
+    return truth, out
 
 
 @dataclass(slots=True)

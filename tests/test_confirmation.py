@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Iterator
 from functools import cache
 
 import numpy as np
@@ -157,37 +158,68 @@ def test_while_the_track_accepts_its_detections_no_fake_car_however_consistent_r
     assert e is not None and math.hypot(e.target.north - s.north, e.target.east - s.east) < 1.5
 
 
+JUMP_S = 2.0
+NEAR_JUMP_M = 8.0  # a live track's gate (live_gate_probability, over its modes) reaches about this far
+NEAR_JUMP_ON_S = 2.2  # ... and a jump inside it is on the new car this soon (measured worst 1.93 s)
+
+
+def _jump(bearing: float, distance_m: float, seed: int) -> Iterator[tuple[float, str, float]]:
+    """The straight car, then from JUMP_S on another one distance_m away on the same course:
+    (time, the estimator's result, the estimate's distance from the car detected) per frame."""
+    truth = truth_of("straight")
+    rng = np.random.default_rng(seed)
+    est = TargetEstimator(EstimatorParams(), P)
+    dn, de = distance_m * math.cos(bearing), distance_m * math.sin(bearing)
+    for s in truth:
+        if s.t_s > JUMP_S + 3.0:
+            break
+        n, e = s.north, s.east
+        if s.t_s >= JUMP_S:
+            n, e = n + dn, e + de
+        m = Measurement(s.t_s, n + rng.normal(0, POS_SIGMA_M), e + rng.normal(0, POS_SIGMA_M), COV)
+        result = est.update(m)
+        x = est.estimate(s.t_s)
+        assert x is not None
+        yield s.t_s, result, math.hypot(x.target.north - n, x.target.east - e)
+
+
 @settings(max_examples=15, deadline=None)
 @given(
     bearing=st.floats(-math.pi, math.pi),
-    distance_m=st.floats(5.0, 60.0),
+    distance_m=st.floats(2.0, NEAR_JUMP_M),
+    seed=st.integers(0, 1000),
+)
+def test_a_near_jump_inside_the_live_gate_is_followed_within_2_2_s(
+    bearing: float, distance_m: float, seed: int
+) -> None:
+    """The car the camera follows is suddenly another one close by (2-8 m, any direction): the
+    live track's wide gate takes part of its detections, so no quiet_s passes and there may be
+    no re-initialisation; the estimate is still on the new car NEAR_JUMP_ON_S after the jump."""
+    off_since = JUMP_S
+    for t_s, _, err_m in _jump(bearing, distance_m, seed):
+        if err_m >= 1.5:
+            off_since = t_s
+    assert off_since - JUMP_S < NEAR_JUMP_ON_S
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    bearing=st.floats(-math.pi, math.pi),
+    distance_m=st.floats(10.0, 60.0),
     seed=st.integers(0, 1000),
 )
 def test_a_real_jump_is_followed_once_the_track_is_quiet_for_quiet_s(
     bearing: float, distance_m: float, seed: int
 ) -> None:
-    """The car the camera follows is suddenly another one (any direction, 5-60 m): from then on
-    every detection is of it; the track is on it quiet_s + at most 2 frames later."""
-    truth = truth_of("straight")
-    rng = np.random.default_rng(seed)
-    est = TargetEstimator(EstimatorParams(), P)
-    jump_s = 2.0
-    dn, de = distance_m * math.cos(bearing), distance_m * math.sin(bearing)
-    moved_at = None
-    for s in truth:
-        if s.t_s > jump_s + 2.0:
-            break
-        n, e = s.north, s.east
-        if s.t_s >= jump_s:
-            n, e = n + dn, e + de
-        m = Measurement(s.t_s, n + rng.normal(0, POS_SIGMA_M), e + rng.normal(0, POS_SIGMA_M), COV)
-        if est.update(m) == "reinitialised" and moved_at is None:
-            moved_at = s.t_s
-    assert moved_at is not None
+    """The car the camera follows is suddenly another one (any direction, 10-60 m, beyond the
+    live gate): from then on every detection is of it; the track is on it quiet_s + at most 2
+    frames later."""
+    frames = list(_jump(bearing, distance_m, seed))
+    moved = [t_s for t_s, result, _ in frames if result == "reinitialised"]
+    assert moved
+    jump_s, moved_at = JUMP_S, moved[0]
     assert jump_s + P.quiet_s - DT_S <= moved_at <= jump_s + P.quiet_s + 2 * DT_S
-    e = est.estimate(jump_s + 2.0)
-    s = truth[round((jump_s + 2.0) / DT_S)]
-    assert e is not None and math.hypot(e.target.north - s.north - dn, e.target.east - s.east - de) < 1.5
+    assert all(err_m < 1.5 for t_s, _, err_m in frames if t_s >= jump_s + 2.0)
 
 
 def test_a_single_detection_far_from_a_lost_track_does_not_move_it() -> None:

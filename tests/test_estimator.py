@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from estimator_tracks import DT_S, POS_SIGMA_M, detections, truth_of
+from estimator_tracks import DT_S, POS_SIGMA_M, detections, lane_change, truth_of
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -128,6 +128,24 @@ def test_an_outlier_is_rejected_and_leaves_the_track_untouched(model: str) -> No
     assert est.update(Measurement(t, e.target.north + 30.0, e.target.east, COV)) == "outlier"
     assert est.counters["outlier"] == 1
     assert _same(est.estimate(5.5), _fed(model, until_s=5.0).estimate(5.5))
+
+
+def test_a_fake_car_35_m_beside_an_evasive_one_is_rejected_every_time() -> None:
+    """The wide live gate still keeps a second car out: it drives 35 m beside the 12 m/s +-60
+    deg/s swerving one and is detected in every third frame; each of its detections is an
+    outlier and each of the real car's is fused."""
+    truth = sample_track(lane_change(12.0, 60.0, 0.75), 19.0, 1.0 / 15.0)
+    est = TargetEstimator(EstimatorParams())
+    results: dict[str, list[str]] = {"real": [], "fake": []}
+    for k, d in enumerate(detections(truth, seed=7)):
+        m, s = d.measurement, truth[k]
+        if k > 45 and k % 3 == 0:
+            side = s.heading + math.pi / 2.0
+            fake = Measurement(m.t_s, s.north + 35.0 * math.cos(side), s.east + 35.0 * math.sin(side), COV)
+            results["fake"].append(est.update(fake))
+        results["real"].append(est.update(m))
+    assert len(results["fake"]) >= 80 and set(results["fake"]) == {"outlier"}
+    assert results["real"][0] == "initialised" and set(results["real"][1:]) == {"accepted"}
 
 
 @pytest.mark.parametrize("model", MODELS)

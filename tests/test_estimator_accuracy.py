@@ -12,6 +12,8 @@ from estimator_tracks import (
     OCCLUSION_S,
     accuracy,
     detections,
+    image_detections,
+    lane_change,
     mean_accuracy,
     mean_nees,
     occlusion_response,
@@ -22,6 +24,7 @@ from estimator_tracks import (
 from scipy.stats import chi2
 
 from companion.estimation.estimator import EstimatorParams
+from sim_bridge.models.target import sample_track
 
 DEFAULT = EstimatorParams()
 SEEDS = range(10)
@@ -38,6 +41,7 @@ def test_straight_5_m_s_speed_within_0_2_m_s_and_course_within_3_deg_rms_after_3
 def test_sudden_30_deg_s_turn_rate_within_20_percent_in_1_5_s_without_50_percent_overshoot() -> None:
     r = turn_response(DEFAULT, range(40))
     assert r.settle_s <= 1.5  # the mean estimate stays within 20 % from here on
+    assert r.settle_s < 1.33  # issue 14: below the 1.33 s of the tuning before it
     assert r.peak_ratio <= 1.5
     assert r.within_by_1_5_s >= 0.9  # each run's own estimate (measured 36 of 40)
     assert r.settled_rms_deg_s < 9.0  # the noise around it, per run (measured 7.7)
@@ -97,3 +101,36 @@ def test_a_5_s_occlusion_is_flagged_lost_in_time_and_recovers_within_1_s() -> No
         r = occlusion_response(DEFAULT, seed)
         assert r.lost_after_s <= DEFAULT.lost_after_s + 1.0 / 15.0 + 1e-9  # the tick after the bound
         assert r.recovered_after_s <= 1.0  # measured: at most 0.67 s
+
+
+SWERVE_LEG_DEG = 45.0  # each leg of a double lane change turns the car this far
+
+
+@pytest.mark.parametrize(
+    ("speed_m_s", "yaw_rate_deg_s", "rate_hz"),
+    [(8.0, 40.0, 10.0), (10.0, 60.0, 15.0), (12.0, 60.0, 10.0), (12.0, 60.0, 15.0)],
+)
+def test_an_evasive_car_keeps_every_detection_through_two_double_lane_changes(
+    speed_m_s: float, yaw_rate_deg_s: float, rate_hz: float
+) -> None:
+    """Issue 14: no detection of the real car rejected and no re-initialisation on swerves of
+    +-40-60 deg/s at 8-12 m/s, 10-15 Hz, 0.5 m noise (bench/bench_estimator.py runs the grid)."""
+    leg_s = SWERVE_LEG_DEG / yaw_rate_deg_s
+    truth = sample_track(lane_change(speed_m_s, yaw_rate_deg_s, leg_s), 13.0 + 8.0 * leg_s, 1.0 / rate_hz)
+    for seed in range(4):
+        res = run(DEFAULT, truth, detections(truth, seed))
+        assert res.results["initialised"] == 1
+        assert res.results["outlier"] == res.results["reinitialised"] == 0
+        assert res.results["accepted"] == len(truth) - 1
+
+
+@pytest.mark.parametrize("follow_r_m", [10.0, 15.0])
+def test_an_evasive_car_seen_by_a_nose_camera_keeps_every_detection(follow_r_m: float) -> None:
+    """The same through the app's image path: a fixed camera on a vehicle follow_r_m behind the
+    12 m/s +-60 deg/s car, 10 Hz, the ground point from an attitude off by 1 deg."""
+    leg_s = SWERVE_LEG_DEG / 60.0
+    for seed in range(3):
+        truth, dets = image_detections(lane_change(12.0, 60.0, leg_s), 13.0 + 8.0 * leg_s, seed, follow_r_m)
+        res = run(DEFAULT, truth, dets)
+        assert len(dets) > 0.9 * len(truth)
+        assert res.results["outlier"] == res.results["reinitialised"] == 0

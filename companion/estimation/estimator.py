@@ -56,7 +56,11 @@ class EstimatorParams:
     """
 
     model: str = "imm"  # "imm" (CV + coordinated turns) or "ctrv" (UKF); see docs/estimator.md
-    gate_probability: float = 0.999  # chi-square gate on the innovation, in (0, 1)
+    # chi-square gate of a lost track and of the candidates (confirmation), in (0, 1)
+    gate_probability: float = 0.999
+    # chi-square gate of a live track, over the union of its modes, in (0, 1): wide, so that a
+    # swerving car's detections are fused rather than rejected (docs/estimator.md)
+    live_gate_probability: float = 1.0 - 1e-9
     lost_after_s: float = 1.0  # lost when no detection was accepted for this long, s
     lost_pos_sigma_m: float = 5.0  # ... or when the position 1-sigma (major axis) exceeds this, m
     reinit_distance_m: float = 10.0  # a lost track takes no detection this far off (to candidates), m
@@ -68,7 +72,7 @@ class EstimatorParams:
     cv_accel_psd_m2_s3: float = 0.01  # CV mode / CTRV along-track white acceleration, m^2/s^3
     ct_accel_psd_m2_s3: float = 0.2  # CT modes' white acceleration, m^2/s^3
     # one CT mode per value: a steady turn and a turn onset, rad^2/s^3
-    ct_yaw_accel_psd_rad2_s3: tuple[float, ...] = (0.003, 0.3)
+    ct_yaw_accel_psd_rad2_s3: tuple[float, ...] = (0.003, 0.35)
     ctrv_yaw_accel_psd_rad2_s3: float = 0.05  # CTRV white yaw acceleration, rad^2/s^3
     cv_omega_sigma_rad_s: float = 0.01  # CV mode's omega spread (keeps P > 0), rad/s
     mode_stay_probability: float = 0.995  # IMM: probability a mode persists over one update
@@ -76,7 +80,7 @@ class EstimatorParams:
     def __post_init__(self) -> None:
         if self.model not in MODELS:
             raise ValueError(f"EstimatorParams.model must be one of {MODELS}, got {self.model!r}")
-        for name in ("gate_probability", "mode_stay_probability"):
+        for name in ("gate_probability", "live_gate_probability", "mode_stay_probability"):
             value = getattr(self, name)
             if not (math.isfinite(value) and 0.0 < value < 1.0):
                 raise ValueError(f"EstimatorParams.{name} must be in (0, 1), got {value!r}")
@@ -235,6 +239,21 @@ class _Track:
     held_heading_rad: float | None = None  # last heading that was valid
 
 
+def gate_statistic(bank: ImmTrack | CtrvTrack, z: Vector, R: Matrix) -> float:
+    """Squared Mahalanobis distance of a detection for the gate: the smallest over the modes.
+
+    The validation region is the union of the modes' own gates (Bar-Shalom, Willett and Tian,
+    "Tracking and Data Fusion", IMM-PDAF), not the gate of the mixed estimate: at a
+    manoeuvre's onset the mixed covariance is still the straight-line mode's, and would
+    reject the very detections that show the manoeuvre. Call after ``bank.predict``.
+    """
+    d2 = math.inf
+    for zp, S in bank.mode_innovations(z.size == 4, R):
+        y = z - zp
+        d2 = min(d2, float(y @ np.linalg.solve(S, y)))
+    return d2
+
+
 def _finite(x: Vector, P: Matrix) -> bool:
     return bool(np.all(np.isfinite(x)) and np.all(np.isfinite(P)))
 
@@ -248,8 +267,9 @@ class TargetEstimator:
         self.params = params or EstimatorParams()
         self._confirm = Confirmation(confirmation, self.params.gate_probability)
         self._noise = self.params.noise()
-        self._gate_pos = float(chi2.ppf(self.params.gate_probability, 2))
-        self._gate_pos_vel = float(chi2.ppf(self.params.gate_probability, 4))
+        # (position only, position and velocity) for a lost track and for a live one
+        self._gate_lost = tuple(float(chi2.ppf(self.params.gate_probability, k)) for k in (2, 4))
+        self._gate_live = tuple(float(chi2.ppf(self.params.live_gate_probability, k)) for k in (2, 4))
         self.counters: dict[str, int] = dict.fromkeys((*RESULTS, "resets"), 0)
         self._track: _Track | None = None
 
@@ -318,19 +338,19 @@ class TargetEstimator:
                 bank.predict(t_s - track.t_s)
                 zp, S = bank.innovation(z.size == 4, R)
                 y = z - zp
-                d2 = float(y @ np.linalg.solve(S, y))
+                lost = track_lost(self.params, t_s - track.t_s, position_sigma_m(bank.cartesian()[1]))
+                # a live track gates over the union of its modes; a lost one re-acquires only
+                # inside the narrow gate of its mixed estimate, else through confirmation
+                d2 = float(y @ np.linalg.solve(S, y)) if lost else gate_statistic(bank, z, R)
         except (np.linalg.LinAlgError, ValueError, OverflowError):
-            d2 = math.nan
+            d2, lost = math.nan, True
         if not math.isfinite(d2):
             # the track went bad (a NaN or a non-PD covariance): start again from this detection
             self._non_finite_reset()
             self._start(z, R, t_s)
             return "reinitialised"
-        _, P_cart = bank.cartesian()
-        gate = self._gate_pos_vel if z.size == 4 else self._gate_pos
-        far = track_lost(self.params, t_s - track.t_s, position_sigma_m(P_cart)) and (
-            float(np.hypot(*y[:2])) > self.params.reinit_distance_m
-        )
+        gate = (self._gate_lost if lost else self._gate_live)[z.size == 4]
+        far = lost and float(np.hypot(*y[:2])) > self.params.reinit_distance_m
         if d2 > gate or far:
             bank.restore(saved)
             return self._confirm_new(track, z, R, t_s)

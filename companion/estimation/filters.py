@@ -6,7 +6,8 @@
   [n, e, psi, v, omega], with the heading wrapped in its mean, residual and state addition.
 
 Both offer the same small interface to ``companion.estimation.estimator``: initialise, predict(dt),
-innovation (predicted measurement and its covariance, for gating), update, save/restore (so
+innovation (predicted measurement and its covariance, for gating) and mode_innovations (the
+same per mode), update, save/restore (so
 that gating and look-ahead never alter the track) and ``polar()`` (the law's 5-state with
 its covariance). Measurements are linear in the Cartesian state: z = [n, e] or
 [n, e, vn, ve]. Gating, loss and re-initialisation live in the estimator, not here.
@@ -164,6 +165,11 @@ class ImmTrack:
         H = measurement_matrix(with_velocity)
         return H @ self.imm.x, H @ self.imm.P @ H.T + R
 
+    def mode_innovations(self, with_velocity: bool, R: Matrix) -> list[tuple[Vector, Matrix]]:
+        """Each mode's predicted measurement and its covariance: the modes' own gates."""
+        H = measurement_matrix(with_velocity)
+        return [(H @ f.x, H @ f.P @ H.T + R) for f in self.filters]
+
     def update(self, z: Vector, R: Matrix) -> None:
         H = measurement_matrix(z.size == 4)
         for f in self.filters:
@@ -283,6 +289,10 @@ class CtrvTrack:
         sigmas_h = np.array([hx(s) for s in self.ukf.sigmas_f])
         zp, S = unscented_transform(sigmas_h, self.ukf.Wm, self.ukf.Wc, R)
         return zp, S
+
+    def mode_innovations(self, with_velocity: bool, R: Matrix) -> list[tuple[Vector, Matrix]]:
+        """One model: its own innovation."""
+        return [self.innovation(with_velocity, R)]
 
     def update(self, z: Vector, R: Matrix) -> None:
         if self.startup is not None:
