@@ -12,6 +12,7 @@ arrives, the estimate is asked for "now") and records the errors at every tick.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -356,12 +357,20 @@ def accuracy(res: RunResult, from_s: float = 3.0) -> Accuracy:
     )
 
 
+@functools.cache
+def seeded_run(params: EstimatorParams, track: str, seed: int, deg: Degradation = Degradation()) -> RunResult:
+    """run() on one of TRACKS with detections(seed, deg), kept for the process: the accuracy
+    tests ask for the same clean sudden-turn runs three times (turn response, NEES, the clean
+    side of the degraded comparison). Callers must not change the result."""
+    truth = truth_of(track)
+    return run(params, truth, detections(truth, seed, deg))
+
+
 def mean_accuracy(
     params: EstimatorParams, track: str, seeds: range, deg: Degradation = Degradation()
 ) -> Accuracy:
     """Accuracy averaged (RMS over the pooled ticks) over seeded runs."""
-    truth = truth_of(track)
-    runs = [run(params, truth, detections(truth, seed, deg)) for seed in seeds]
+    runs = [seeded_run(params, track, seed, deg) for seed in seeds]
     pooled = RunResult()
     for r in runs:
         for name in ("t_s", "pos_err_m", "speed_err_m_s", "course_err_rad",
@@ -387,8 +396,7 @@ class TurnResponse:
 
 
 def turn_response(params: EstimatorParams, seeds: range, deg: Degradation = Degradation()) -> TurnResponse:
-    truth = truth_of("sudden_turn")
-    runs = [run(params, truth, detections(truth, s, deg)) for s in seeds]
+    runs = [seeded_run(params, "sudden_turn", s, deg) for s in seeds]
     n = min(len(r.t_s) for r in runs)
     t = np.asarray(runs[0].t_s[-n:])
     W = np.array([r.yaw_rate_est_rad_s[-n:] for r in runs])
@@ -413,8 +421,7 @@ def turn_response(params: EstimatorParams, seeds: range, deg: Degradation = Degr
 
 def mean_nees(params: EstimatorParams, track: str, seeds: range, from_s: float = 1.0) -> np.ndarray:
     """Position NEES averaged over the seeded runs, one value per tick from from_s on."""
-    truth = truth_of(track)
-    runs = [run(params, truth, detections(truth, s)) for s in seeds]
+    runs = [seeded_run(params, track, s) for s in seeds]
     n = min(len(r.t_s) for r in runs)
     t = np.asarray(runs[0].t_s[-n:])
     return np.array([r.nees_pos[-n:] for r in runs]).mean(axis=0)[t >= from_s]

@@ -18,6 +18,7 @@ from estimator_tracks import (
     mean_nees,
     occlusion_response,
     run,
+    seeded_run,
     truth_of,
     turn_response,
 )
@@ -38,6 +39,7 @@ def test_straight_5_m_s_speed_within_0_2_m_s_and_course_within_3_deg_rms_after_3
     assert acc.course_rms_deg < 3.0
 
 
+@pytest.mark.xdist_group("sudden_turn_runs")
 def test_sudden_30_deg_s_turn_rate_within_20_percent_in_1_5_s_without_50_percent_overshoot() -> None:
     r = turn_response(DEFAULT, range(40))
     assert r.settle_s <= 1.5  # the mean estimate stays within 20 % from here on
@@ -50,11 +52,11 @@ def test_sudden_30_deg_s_turn_rate_within_20_percent_in_1_5_s_without_50_percent
 @pytest.mark.parametrize(
     ("track", "pos_m", "speed_m_s", "course_deg", "yaw_rate_deg_s"),
     [
-        # measured by the bench (20 seeds, default model): 0.41, 0.41, 15.5, 36.0
+        # measured by the bench (20 seeds, default model): 0.40, 0.42, 15.2, 35.7
         ("zigzag", 0.6, 0.6, 22.0, 44.0),
-        # measured: 0.37, 0.81, 6.3, 3.9
+        # measured: 0.37, 0.80, 6.4, 4.2
         ("stop_and_go", 0.6, 1.2, 9.0, 6.0),
-        # measured: 0.44, 0.94, 17.1, 9.1 (the course is unobservable early in the ramp)
+        # measured: 0.43, 0.93, 17.2, 9.9 (the course is unobservable early in the ramp)
         ("acceleration", 0.7, 1.3, 22.0, 12.0),
     ],
 )
@@ -68,12 +70,12 @@ def test_manoeuvres_keep_the_errors_within_the_stated_bounds(
     assert acc.yaw_rate_rms_deg_s < yaw_rate_deg_s
 
 
+@pytest.mark.xdist_group("sudden_turn_runs")
 @pytest.mark.parametrize("track", ["straight", "sudden_turn"])
 def test_dropouts_latency_and_outliers_cost_at_most_1_5x_the_clean_errors(track: str) -> None:
-    truth = truth_of(track)
     injected = rejected = accepted = fused = 0
     for seed in SEEDS:
-        res = run(DEFAULT, truth, detections(truth, seed, DEGRADED))
+        res = seeded_run(DEFAULT, track, seed, DEGRADED)
         injected += res.outliers_injected
         accepted += res.outliers_accepted
         rejected += res.results["outlier"]
@@ -88,6 +90,7 @@ def test_dropouts_latency_and_outliers_cost_at_most_1_5x_the_clean_errors(track:
     assert degraded.yaw_rate_rms_deg_s <= 1.5 * clean.yaw_rate_rms_deg_s
 
 
+@pytest.mark.xdist_group("sudden_turn_runs")
 def test_position_nees_over_50_runs_is_inside_the_chi_square_95_percent_bounds() -> None:
     runs = 50
     nees = mean_nees(DEFAULT, "sudden_turn", range(runs))

@@ -73,3 +73,15 @@ def test_wrong_type_is_exit_2_naming_the_key_and_the_type_allowed(
     rc, err = run_with(tmp_path, text)
     assert rc == 2
     assert_one_line(err, *needles)
+
+
+def test_companion_run_starts_without_the_plant_or_matplotlib() -> None:
+    """`companion run` on a companion computer imports only what it flies with: the built-in
+    plant and the figures are for demo, eval and plot (seconds of import on a Raspberry Pi)."""
+    code = (
+        "import sys; from companion.commands import cli; cli.build_parser(only='run'); "
+        "print(sorted(m for m in ('matplotlib', 'sim_bridge.server') if m in sys.modules))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
