@@ -46,7 +46,7 @@ def test_sudden_30_deg_s_turn_rate_within_20_percent_in_1_5_s_without_50_percent
     assert r.settle_s < 1.33  # issue 14: below the 1.33 s of the tuning before it
     assert r.peak_ratio <= 1.5
     assert r.within_by_1_5_s >= 0.9  # each run's own estimate (measured 36 of 40)
-    assert r.settled_rms_deg_s < 9.0  # the noise around it, per run (measured 7.7)
+    assert r.settled_rms_deg_s < 9.0  # the noise around it, per run (measured 7.9)
 
 
 @pytest.mark.parametrize(
@@ -103,7 +103,7 @@ def test_a_5_s_occlusion_is_flagged_lost_in_time_and_recovers_within_1_s() -> No
     for seed in range(10):
         r = occlusion_response(DEFAULT, seed)
         assert r.lost_after_s <= DEFAULT.lost_after_s + 1.0 / 15.0 + 1e-9  # the tick after the bound
-        assert r.recovered_after_s <= 1.0  # measured: at most 0.67 s
+        assert r.recovered_after_s <= 1.0  # measured: at most 0.53 s
 
 
 SWERVE_LEG_DEG = 45.0  # each leg of a double lane change turns the car this far
