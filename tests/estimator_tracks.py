@@ -358,10 +358,11 @@ def accuracy(res: RunResult, from_s: float = 3.0) -> Accuracy:
 
 
 @functools.cache
-def seeded_run(params: EstimatorParams, track: str, seed: int, deg: Degradation = Degradation()) -> RunResult:
+def seeded_run(params: EstimatorParams, track: str, seed: int, deg: Degradation) -> RunResult:
     """run() on one of TRACKS with detections(seed, deg), kept for the process: the accuracy
     tests ask for the same clean sudden-turn runs three times (turn response, NEES, the clean
-    side of the degraded comparison). Callers must not change the result."""
+    side of the degraded comparison). Callers must not change the result, and pass every
+    argument by position, as functools.cache keys on how it was called."""
     truth = truth_of(track)
     return run(params, truth, detections(truth, seed, deg))
 
@@ -421,7 +422,7 @@ def turn_response(params: EstimatorParams, seeds: range, deg: Degradation = Degr
 
 def mean_nees(params: EstimatorParams, track: str, seeds: range, from_s: float = 1.0) -> np.ndarray:
     """Position NEES averaged over the seeded runs, one value per tick from from_s on."""
-    runs = [seeded_run(params, track, s) for s in seeds]
+    runs = [seeded_run(params, track, s, Degradation()) for s in seeds]
     n = min(len(r.t_s) for r in runs)
     t = np.asarray(runs[0].t_s[-n:])
     return np.array([r.nees_pos[-n:] for r in runs]).mean(axis=0)[t >= from_s]

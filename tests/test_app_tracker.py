@@ -102,6 +102,21 @@ def test_our_own_hold_request_is_not_a_pilot_takeover() -> None:
     assert tr.mode != Mode.PILOT
 
 
+def test_state_without_heartbeats_keeps_the_link() -> None:
+    """A lockstep plant on a loaded machine sends its 1 Hz HEARTBEAT seconds of wall time apart
+    but its state every step: the link is not lost while state comes."""
+    tr = make(link_timeout_s=1.0)
+    fly(tr, 0.0, 2.0)
+    for k in range(150):  # 3 s of state, no heartbeat
+        t = 2.0 + 0.02 * k
+        tr.on_attitude(ev.Attitude(t, 0.0, 0.0, 0.0))
+        if k % 3 == 0:
+            see_target(tr, t, 20.0 + 5.0 * t)
+        tr.on_local_position(state(t), t)
+        tr.on_timer(t + 0.01)
+    assert tr.mode == Mode.TRACK
+
+
 def test_shutdown_without_control_sends_zero_but_no_mode_change() -> None:
     tr = make(engage=False)
     fly(tr, 0.0, 2.0)
@@ -110,12 +125,12 @@ def test_shutdown_without_control_sends_zero_but_no_mode_change() -> None:
     assert not any(isinstance(a, RequestMode) for a in actions)
 
 
-def test_no_heartbeat_for_link_timeout_is_link_lost_for_good() -> None:
+def test_nothing_from_the_autopilot_for_link_timeout_is_link_lost_for_good() -> None:
     tr = make(link_timeout_s=1.0)
-    fly(tr, 0.0, 2.0)  # heartbeats at wall 0 and 1 s
-    tr.on_timer(1.95)
+    fly(tr, 0.0, 2.0)  # heartbeats at wall 0 and 1 s, the last state at 1.98 s
+    tr.on_timer(2.95)
     assert tr.mode != Mode.LINK_LOST
-    actions = tr.on_timer(2.05)
+    actions = tr.on_timer(3.05)
     assert tr.mode == Mode.LINK_LOST
     assert any(isinstance(a, Notice) and "LINK_LOST" in a.text for a in actions)
     later = fly(tr, 4.0, 8.0, wall0=0.0)  # heartbeats and state again
