@@ -76,7 +76,7 @@ class TrackerConfig:
     setpoint_rate_hz: float = 50.0
     coast_s: float = 3.0  # follow the prediction this long without a detection, then HOLD
     detection_timeout_s: float = 0.5  # no detection this long: TRACK -> COAST
-    link_timeout_s: float = 3.0  # nothing from the autopilot (HEARTBEAT, state) this long (wall clock): LINK_LOST
+    link_timeout_s: float = 3.0  # no HEARTBEAT and no state from the autopilot this long (wall): LINK_LOST
     state_timeout_s: float = 0.5  # no vehicle state this long (wall clock): send zero velocity
     prediction_lead_s: float = 0.02  # the setpoint acts this long after the state it answers
     gimbal: str = "fixed"

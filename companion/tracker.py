@@ -11,7 +11,8 @@ Modes (every transition is logged and sent as STATUSTEXT):
                       stop commanding and never ask for the mode again; with
                       tracker.retake_control the stream goes on (ignored by the autopilot)
                       so that the pilot can hand control back by selecting the mode
-    any -> LINK_LOST  nothing from the autopilot (HEARTBEAT or state) for link_timeout_s (wall clock): stop, for good
+    any -> LINK_LOST  no HEARTBEAT and no state from the autopilot for link_timeout_s (wall clock):
+                      stop, for good
 
 Times: the control step runs on vehicle time (LOCAL_POSITION_NED.time_boot_ms), at most
 setpoint_rate_hz, and stamps its setpoint with that time_boot_ms (the lockstep contract);
@@ -566,13 +567,15 @@ class Tracker:
         # The link is alive while the autopilot sends anything: a lockstep plant on a loaded
         # machine sends its 1 Hz HEARTBEAT (plant time) seconds of wall time apart, but its
         # state every step. MAVProxy declares a link down the same way, on any message.
+        heard_wall_s = max(self.last_heartbeat_wall_s or -math.inf, self.last_state_wall_s or -math.inf)
         if (
             self.last_heartbeat_wall_s is not None
             and self.mode != Mode.LINK_LOST
-            and wall_s - max(self.last_heartbeat_wall_s, self.last_state_wall_s or -math.inf) > tc.link_timeout_s
+            and wall_s - heard_wall_s > tc.link_timeout_s
         ):
             self.engaged = False
-            return self._to(Mode.LINK_LOST, f"nothing from the autopilot for {tc.link_timeout_s:g} s; stopped")
+            silent = f"nothing from the autopilot for {tc.link_timeout_s:g} s"
+            return self._to(Mode.LINK_LOST, f"{silent}; stopped")
         if self.standby or self.mode not in STREAMING or self.last_setpoint is None:
             return out
         # Only a stream that has stalled for two periods: states arrive up to 24 ms apart on PX4
