@@ -567,11 +567,11 @@ class Tracker:
         # The link is alive while the autopilot sends anything: a lockstep plant on a loaded
         # machine sends its 1 Hz HEARTBEAT (plant time) seconds of wall time apart, but its
         # state every step. MAVProxy declares a link down the same way, on any message.
-        heard_wall_s = max(self.last_heartbeat_wall_s or -math.inf, self.last_state_wall_s or -math.inf)
+        heard = [t for t in (self.last_heartbeat_wall_s, self.last_state_wall_s) if t is not None]
         if (
             self.last_heartbeat_wall_s is not None
             and self.mode != Mode.LINK_LOST
-            and wall_s - heard_wall_s > tc.link_timeout_s
+            and wall_s - max(heard) > tc.link_timeout_s
         ):
             self.engaged = False
             silent = f"nothing from the autopilot for {tc.link_timeout_s:g} s"
