@@ -74,7 +74,9 @@ class DetectionsConfig:
 @dataclass(frozen=True, slots=True)
 class TrackerConfig:
     setpoint_rate_hz: float = 50.0
-    coast_s: float = 3.0  # follow the prediction this long without a detection, then HOLD
+    coast_s: float = 3.0  # follow the prediction this long without a detection, then SEARCH
+    search_s: float = 20.0  # search the car's reachable set this long after COAST, then HOLD; 0: no SEARCH
+    search_climb_m: float = 0.0  # climb this far above vehicle.altitude_m while searching, m
     detection_timeout_s: float = 0.5  # no detection this long: TRACK -> COAST
     link_timeout_s: float = 3.0  # no HEARTBEAT and no state from the autopilot this long (wall): LINK_LOST
     state_timeout_s: float = 0.5  # no vehicle state this long (wall clock): send zero velocity
@@ -342,6 +344,8 @@ def parse_config(data: dict[str, Any], where: str = "config") -> Config:
         # PX4 leaves offboard below 2 Hz; 500 Hz is more than any autopilot loop uses.
         setpoint_rate_hz=s.number("setpoint_rate_hz", t.setpoint_rate_hz, 2.0, 500.0),
         coast_s=s.number("coast_s", t.coast_s, 0.0, 60.0),
+        search_s=s.number("search_s", t.search_s, 0.0, 600.0),
+        search_climb_m=s.number("search_climb_m", t.search_climb_m, 0.0, 100.0),
         detection_timeout_s=s.number("detection_timeout_s", t.detection_timeout_s, 0.01, 10.0),
         link_timeout_s=s.number("link_timeout_s", t.link_timeout_s, 0.5, 60.0),
         state_timeout_s=s.number("state_timeout_s", t.state_timeout_s, 0.05, 10.0),

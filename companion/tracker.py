@@ -469,6 +469,7 @@ class Tracker:
             ctl.bearing_body_rad if ctl else 0.0,
             ctl.distance_m if ctl else math.inf,
             lp_,
+            self._approach(own, target),
         )
         self.prev_cmd, self.prev_yaw = cmd, pose.yaw_rad
         vc = self.cfg.vehicle
@@ -526,6 +527,15 @@ class Tracker:
             self.last_summary_t_s = lp.t_s
             out.append(Notice(self.summary(), 7))  # DEBUG: on the console with -v, never on the GCS
         return out
+
+    def _approach(self, own: OwnMotion, target: law.TargetState | None) -> limits.Approach | None:
+        """The limits layer's approach envelope: braked into the band [R, R + R_max]."""
+        if target is None:
+            return None
+        p = self.cfg.law
+        bearing = math.atan2(target.east - own.east, target.north - own.north)
+        away = target.speed * math.cos(target.heading - bearing)
+        return limits.Approach(p.R, p.R + p.R_max, away)
 
     def _engage(self, t_s: float) -> list[Action]:
         """engage = auto: ask for OFFBOARD/GUIDED once the target is tracked and setpoints flow."""

@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from companion.control import law, limits
 from companion.control.controller import OwnMotion, PaperController
 from companion.control.inner_loop import inner_loop_for
-from companion.control.predictive import CameraView, PredictiveController, PredictiveParams
+from companion.control.predictive import FAR_ENTER_S, CameraView, PredictiveController, PredictiveParams
 
 DT_S = 0.02
 LAW = law.LawParams()
@@ -39,7 +39,8 @@ def controller(autopilot: str, **pp: float) -> PredictiveController:
 @settings(max_examples=25, deadline=None)
 @given(
     autopilot=st.sampled_from(["px4", "ardupilot"]),
-    d=st.floats(3.5, 40.0),
+    # within the plan's reach: farther out the paper's law flies (FAR_ENTER_S; test_far_starts.py)
+    d=st.floats(3.5, LAW.R + LAW.R_max + FAR_ENTER_S * LIMITS.max_speed_m_s - 0.1),
     bearing=st.floats(-math.pi, math.pi),
     yaw=st.floats(-math.pi, math.pi),
     v_n=st.floats(-12.0, 12.0),

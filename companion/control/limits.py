@@ -1,11 +1,12 @@
 """The limits layer: what the vehicle may be asked to do, applied after the law. Pure.
 
 The law (companion.control.law) is unsaturated by design; this module keeps its output inside the
-airframe's envelope, in this order: never toward a target closer than ``min_distance_m``,
-horizontal speed (scaled as a vector so the direction is kept), yaw rate, then horizontal
-and yaw acceleration against the previous command. A stopped target is handled before the
-law (``stationary_target``): it has no course, so the law gets speed 0 and no turn, and
-then just holds the distance R facing the target.
+airframe's envelope, in this order: horizontal speed (scaled as a vector so the direction is
+kept), yaw rate, the approach (from beyond the band, never toward the target faster than the
+vehicle can brake to the band's inner edge: ``Approach``), horizontal and yaw acceleration
+against the previous command, then never toward a target closer than ``min_distance_m``. A
+stopped target is handled before the law (``stationary_target``): it has no course, so the law
+gets speed 0 and no turn, and then just holds the distance R facing the target.
 
 Defaults are for a small multicopter, near PX4's MPC_XY_VEL_MAX (12 m/s), MPC_ACC_HOR
 (3-5 m/s^2) and MPC_YAWRAUTO_MAX (45 deg/s, raised here so a 30 deg/s turn can be followed).
@@ -52,6 +53,23 @@ class Command:
 
 
 ZERO = Command(0.0, 0.0, 0.0)
+# The approach brakes at this share of max_accel_m_s2: the autopilot's loop lags the command,
+# and ArduCopter's GUIDED reaches about 2.8 m/s^2 whatever is asked.
+APPROACH_DECEL_SHARE = 0.5
+APPROACH_LAG_S = 0.8  # the velocity loop's lag (PX4 SIH's t63 0.82 s): the distance run before braking bites
+
+
+@dataclass(frozen=True, slots=True)
+class Approach:
+    """The approach envelope: farther than from_m, the closing speed toward the target (the
+    command's component along the line of sight, less the target's own speed away from the
+    vehicle, m/s) stays within what braking at APPROACH_DECEL_SHARE x max_accel_m_s2, after
+    APPROACH_LAG_S at that speed, stops by stop_m. A far start is closed at full speed and
+    braked into the band, not overshot toward the target."""
+
+    stop_m: float  # brake to this distance, m (the band's inner edge R)
+    from_m: float  # apply beyond this distance, m (the band's outer edge R + R_max)
+    target_away_m_s: float  # the target's velocity along the line of sight, away from the vehicle
 
 
 def stationary_target(target: TargetState, p: LimitParams) -> TargetState:
@@ -63,6 +81,23 @@ def stationary_target(target: TargetState, p: LimitParams) -> TargetState:
 
 def _clamp(x: float, lim: float) -> float:
     return min(max(x, -lim), lim)
+
+
+def _approach(
+    vx: float, vy: float, bearing_rad: float, distance_m: float, a: Approach, p: LimitParams
+) -> tuple[float, float]:
+    """(vx, vy) with its component toward the target cut to the approach envelope's."""
+    if not (math.isfinite(bearing_rad) and math.isfinite(distance_m)) or distance_m <= a.from_m:
+        return vx, vy
+    ux, uy = math.cos(bearing_rad), math.sin(bearing_rad)
+    toward = vx * ux + vy * uy
+    # v^2 / (2 a) + v lag = room, solved for v
+    brake_m_s2, lag_s = APPROACH_DECEL_SHARE * p.max_accel_m_s2, APPROACH_LAG_S
+    room_m = max(distance_m - a.stop_m, 0.0)
+    cap = a.target_away_m_s + brake_m_s2 * (math.sqrt(lag_s * lag_s + 2.0 * room_m / brake_m_s2) - lag_s)
+    if toward > cap and math.isfinite(cap):
+        vx, vy = vx - (toward - cap) * ux, vy - (toward - cap) * uy
+    return vx, vy
 
 
 def _scale_to(vx: float, vy: float, v_max: float) -> tuple[float, float]:
@@ -81,6 +116,7 @@ def apply(
     bearing_body_rad: float,
     distance_m: float,
     p: LimitParams,
+    approach: Approach | None = None,
 ) -> Command:
     """Limit a law command; the result is always finite and inside every limit.
 
@@ -88,13 +124,15 @@ def apply(
     yaw_change_rad how far the vehicle yawed since (so the previous body velocity is compared
     in today's body frame, i.e. the NED velocity change is what is limited),
     bearing_body_rad the target's bearing in the body frame (the law's e2) and distance_m
-    its horizontal distance.
+    its horizontal distance; approach (None: none) the approach envelope.
     """
     values = (cmd.vx, cmd.vy, cmd.yaw_rate)
     if not all(math.isfinite(v) for v in values):
         cmd = prev if prev is not None else ZERO
     vx, vy = _scale_to(cmd.vx, cmd.vy, p.max_speed_m_s)
     r = _clamp(cmd.yaw_rate, p.max_yaw_rate_rad_s)
+    if approach is not None:
+        vx, vy = _scale_to(*_approach(vx, vy, bearing_body_rad, distance_m, approach, p), p.max_speed_m_s)
 
     if not math.isfinite(yaw_change_rad):
         yaw_change_rad = 0.0  # unknown attitude change: compare in the body frame

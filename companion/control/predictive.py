@@ -17,7 +17,15 @@ What this module adds around the QP:
   reads no clock) or non-finite solve gives the paper's law for that step
   (ControlOutput.fallback says why; the tracker counts it, says so once in a STATUSTEXT and
   sends the count as NAMED_VALUE_FLOAT "fallbacks"). The limits layer still follows, as for
-  every law.
+  every law;
+- far from the band: beyond FAR_ENTER_S of full speed outside [R, R + R_max] the paper's law
+  flies (it closes at full speed), until the vehicle is back within FAR_EXIT_S. The QP is
+  warm-started from the last plan and stopped at max_iter; that budget converges near its
+  reference, but far from the band OSQP needs 200-800 iterations, and the unconverged iterate
+  at 100 drifted away from the car (a real ArduCopter flew backwards from 25 m to 160 m);
+- an opening plan: outside the band by more than OPENING_MARGIN_M, a first setpoint that lets
+  the distance grow (its closing speed below the car's own along the line of sight) is not
+  flown: the paper's law for that step.
 
 Deterministic: the same inputs in the same order give the same setpoints (OSQP's iteration
 budget and fixed rho adaptation interval decide its result, not the clock).
@@ -57,6 +65,12 @@ TURN_MIN_RAD_S = math.radians(10.0)
 TURN_STEADY_FRACTION = 0.35
 TURN_MEAN_S = 1.0
 TURN_HOLD_GAIN = 2.0
+# Far from the band: the paper's law beyond FAR_ENTER_S x max_speed_m_s outside [R, R + R_max],
+# the QP again within FAR_EXIT_S x max_speed_m_s (hysteresis: no switching back and forth).
+FAR_ENTER_S = 1.0
+FAR_EXIT_S = 0.5
+OPENING_MARGIN_M = 2.0  # outside the band by more than this, a plan that opens the distance is not flown
+OPENING_TOLERANCE_M_S = 0.5  # closing speed below the car's by more than this: opening
 
 
 class PredictiveController:
@@ -96,6 +110,7 @@ class PredictiveController:
         self._r_last = 0.0  # last yaw-rate setpoint, rad/s
         self._turn_held_s = 0.0  # how long the car's estimated turn rate has been steady, s
         self._turn_mean = 0.0  # its running mean over that time, rad/s
+        self._far = False  # beyond the band by FAR_ENTER_S of full speed: the paper's law flies
         self.qp.reset()
 
     # ---- the state the autopilot does not report ---------------------------------------
@@ -175,6 +190,50 @@ class PredictiveController:
             self._turn_mean = yaw_rate
         return self.predictive.turn_decay_s + TURN_HOLD_GAIN * self._turn_held_s
 
+    # ---- when the plan is not flown --------------------------------------------------
+
+    def _far_from_band(self, d_m: float) -> bool:
+        """Whether d_m is far outside [R, R + R_max] (with hysteresis; see FAR_ENTER_S)."""
+        p = self.params
+        outside_m = max(p.R - d_m, 0.0, d_m - p.R - p.R_max)
+        full_speed = self.limit_params.max_speed_m_s
+        self._far = outside_m > (FAR_EXIT_S if self._far else FAR_ENTER_S) * full_speed
+        return self._far
+
+    def _opens_distance(self, own: OwnMotion, tgt: law.TargetState, plan: Plan, u_last: np.ndarray) -> bool:
+        """Outside the band by more than OPENING_MARGIN_M, the plan's first setpoint lets the
+        distance to the band grow (it closes slower than the car moves off; inside R: moves in
+        faster than the car comes on) and turns the last setpoint further that way. A plan that
+        brakes a vehicle still moving the wrong way is not that: its first setpoint is bound to
+        the last one by the acceleration limit."""
+        p = self.params
+        dn, de = tgt.north - own.north, tgt.east - own.east
+        d = math.hypot(dn, de)
+        if d <= 0.0:
+            return False
+        ln, le = dn / d, de / d
+        closing = float(plan.inputs[0, 0] * ln + plan.inputs[0, 1] * le)
+        closing_last = float(u_last[0] * ln + u_last[1] * le)
+        car_away = tgt.speed * (math.cos(tgt.heading) * ln + math.sin(tgt.heading) * le)
+        if d > p.R + p.R_max + OPENING_MARGIN_M:
+            return closing < min(car_away - OPENING_TOLERANCE_M_S, closing_last)
+        if d < p.R - OPENING_MARGIN_M:
+            return closing > max(car_away + OPENING_TOLERANCE_M_S, closing_last)
+        return False
+
+    def _fall_back(self, own: OwnMotion, tgt: law.TargetState, dt_s: float, why: str) -> ControlOutput:
+        """The paper's law for this step; the plan and the solver's warm start forgotten. Its
+        command is not the last setpoint the next plan starts from: unlimited, it can be far
+        above what the limits layer sent (15 m/s toward a car 25 m off); the next plan starts
+        from the measured velocity instead."""
+        out = self.fallback_law.step(own, tgt, dt_s)
+        self._u_last = None
+        yaw_max = self.limit_params.max_yaw_rate_rad_s
+        self._r_last = min(max(out.yaw_rate, -yaw_max), yaw_max)
+        self.plan = None
+        self.qp.reset()
+        return replace(out, fallback=why)
+
     # ---- one step ----------------------------------------------------------------------
 
     def step(
@@ -189,24 +248,22 @@ class PredictiveController:
         x0 = self._initial_state(own, dt_s)
         if self._u_last is None:
             self._u_last = x0[[1, 4]]
+        d_now, e2_now = line_of_sight(own, tgt)
+        if self._far_from_band(d_now):
+            return self._fall_back(own, tgt, dt_s, f"far from the band (d {d_now:.0f} m)")
         relative = replace(tgt, north=tgt.north - own.north, east=tgt.east - own.east)
         car = predict_car(relative, target_cov, self.qp.t_nodes_s, self._turn_decay(tgt.yaw_rate, dt_s))
         ref = self._reference(own, x0, dt_s)
-        result = self.qp.solve(x0, car, ref, self._u_last, self._r_last, dt_s, own.yaw)
-        c, s = math.cos(own.yaw), math.sin(own.yaw)
+        u_last = self._u_last
+        result = self.qp.solve(x0, car, ref, u_last, self._r_last, dt_s, own.yaw)
         if isinstance(result, str):
-            out = self.fallback_law.step(own, tgt, dt_s)
-            self._u_last = np.array([c * out.vx - s * out.vy, s * out.vx + c * out.vy])
-            self._r_last = out.yaw_rate
-            self.plan = None
-            self.qp.reset()
-            return ControlOutput(
-                out.vx, out.vy, out.yaw_rate, out.distance_m, out.bearing_body_rad, out.diagnostics, result
-            )
+            return self._fall_back(own, tgt, dt_s, result)
+        if self._opens_distance(own, tgt, result, u_last):
+            return self._fall_back(own, tgt, dt_s, f"plan opens the distance (d {d_now:.0f} m)")
         self.plan, self._plan_origin = result, (own.north, own.east, own.yaw)
         un, ue, r = (float(v) for v in result.inputs[0, :INPUTS])
         self._u_last, self._r_last = np.array([un, ue]), r
-        d_now, e2_now = line_of_sight(own, tgt)
+        c, s = math.cos(own.yaw), math.sin(own.yaw)
         return ControlOutput(
             vx=c * un + s * ue,
             vy=-s * un + c * ue,
