@@ -542,8 +542,10 @@ class TrackingQp:
             q[self._d_cols] = -2.0 * self.dt_s * pp.distance_weight * d_target
             a_lo, a_hi = self.view.forward_accel_range(d_ref[:-1])
             # Never less tilt than keeping up with the car takes: a car the frame cannot hold at
-            # this distance is caught up with, not given up.
+            # this distance is caught up with, not given up; beyond the band, no cap at all (the
+            # nose-up tilt that keeps a far car in a down-tilted frame is flying away from it).
             a_hi = np.maximum(a_hi, hold_tilt[:-1])
+            a_hi[d_ref[:-1] > self.law_params.R + self.law_params.R_max] = math.inf
             # rows alternate: +a - s <= a_hi, then -a - s <= -a_lo
             hi[self._rows_view[0::2]] = a_hi
             hi[self._rows_view[1::2]] = -a_lo
