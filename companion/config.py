@@ -67,7 +67,7 @@ class DetectionsConfig:
     """Who may send detections and which ones are believed (docs/reliability.md)."""
 
     peer: str = ""  # the --detections link takes detections from this "host:port" only; "": its first sender
-    max_range_m: float = 0.0  # farther from the vehicle than this: invalid; 0: from the camera model
+    max_range_m: float = 0.0  # farther from the vehicle: invalid; 0: images by the camera model, fixes none
     max_target_speed_m_s: float = 40.0  # a detection implying a faster target (vs the track): invalid
 
 

@@ -333,7 +333,8 @@ class Tracker:
         track = self.est.estimate(m.t_s) if track_s is not None and m.t_s > track_s else None
         vehicle_ne = (pose.north_m, pose.east_m)
         max_speed = self.cfg.detections.max_target_speed_m_s
-        why = plausibility.implausible(m, vehicle_ne, self._max_range_m(pose), track, max_speed)
+        max_range_m = self._max_range_m(pose, image=isinstance(det, ev.ImageDetection))
+        why = plausibility.implausible(m, vehicle_ne, max_range_m, track, max_speed)
         if why == plausibility.OUT_OF_RANGE:
             self.counters.detections_out_of_range += 1
             return []
@@ -345,13 +346,17 @@ class Tracker:
         self.counters.estimator[result] = self.counters.estimator.get(result, 0) + 1
         return []
 
-    def _max_range_m(self, pose: detections.VehiclePose) -> float:
-        """detections.max_range_m, or from the camera model at the height flown (at least the
-        configured altitude); a gimbal that moves (ours, or one that reports its attitude) can
-        look up to plausibility.MIN_DEPRESSION_DEG below the horizon."""
+    def _max_range_m(self, pose: detections.VehiclePose, image: bool) -> float:
+        """detections.max_range_m, or for an image detection from the camera model at the height
+        flown (at least the configured altitude; a gimbal that moves, ours or one that reports
+        its attitude, can look up to plausibility.MIN_DEPRESSION_DEG below the horizon). A geo
+        or FOLLOW_TARGET fix has no camera range: its own accuracy and the target's possible
+        speed check it (plausibility.TOO_FAST), so a far vehicle can find the car again."""
         cfg = self.cfg
         if cfg.detections.max_range_m > 0.0:
             return cfg.detections.max_range_m
+        if not image:
+            return math.inf
         height_m = max(cfg.vehicle.altitude_m, self.home_down_m() - pose.down_m)
         gimbal_moves = cfg.tracker.gimbal == "track" or self.gimbal is not None
         return plausibility.default_max_range_m(cfg.camera, height_m, gimbal_moves, cfg.limits.max_accel_m_s2)

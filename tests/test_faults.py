@@ -212,7 +212,7 @@ async def test_a_1khz_detection_storm_does_not_stall_the_stream_or_the_track(tmp
     expect_paper_bounds(f.report, paper_bounds(cfg))
 
 
-async def test_one_false_geo_detection_a_kilometre_away_is_out_of_range_and_changes_nothing() -> None:
+async def test_one_false_geo_detection_a_kilometre_away_is_too_fast_and_changes_nothing() -> None:
     cfg = paper_config()
     scenario = short_turn(source="geo")
     cam = autopilot_codec(100)
@@ -230,8 +230,10 @@ async def test_one_false_geo_detection_a_kilometre_away_is_out_of_range_and_chan
     f = await fly_relayed(scenario, cfg, false_hit)
     clean = await fly_relayed(scenario, cfg)
     t = f.app.tracker
-    # Farther than the camera sees (plausibility): counted, never offered to the estimator.
-    assert t.counters.detections_out_of_range == 1
+    # A geo fix has no camera range; 1 km from a live track is faster than any car (plausibility):
+    # counted, never offered to the estimator.
+    assert t.counters.detections_too_fast == 1
+    assert t.counters.detections_out_of_range == 0
     assert t.est.counters["outlier"] == 0 and t.est.counters["reinitialised"] == 0
     assert clean.app.tracker.est.counters["outlier"] == 0
     for key in ("min", "max", "rms_error"):

@@ -84,8 +84,30 @@ def test_the_tracker_counts_implausible_detections_and_the_estimator_never_sees_
         if k % 3 == 0 and k < 40:
             tr.on_detection(geo(20.0 + 5.0 * t, 0.0))
     accepted = dict(tr.est.counters)
-    tr.on_detection(geo(500.0, 0.0))  # 500 m away: more than 114 m
+    tr.on_detection(geo(500.0, 0.0))  # 500 m away: no camera range for a fix, but no car gets there
     tr.on_detection(geo(20.0 + 5.0 * 0.8, 35.0))  # 35 m beside the track, 40 ms after its last detection
-    assert (tr.counters.detections_out_of_range, tr.counters.detections_too_fast) == (1, 1)
+    assert (tr.counters.detections_out_of_range, tr.counters.detections_too_fast) == (0, 2)
     assert tr.est.counters == accepted
-    assert tr.counter_values()["detections_out_of_range"] == 1
+    assert tr.counter_values()["detections_too_fast"] == 2
+    pose = tr.poses[-1].pose
+    # The camera's range (114 m at 10 m) is an image detection's only; a configured range is every source's.
+    assert tr._max_range_m(pose, image=True) == pytest.approx(114.3, abs=0.1)
+    assert tr._max_range_m(pose, image=False) == math.inf
+    fixed = Tracker(replace(cfg, detections=replace(cfg.detections, max_range_m=300.0)), tr.est)
+    assert fixed._max_range_m(pose, image=False) == 300.0
+
+
+def test_a_geo_fix_far_beyond_the_cameras_range_is_taken() -> None:
+    """A GPS beacon has no camera range: a fix 500 m off (114 m is the camera's) reaches the
+    estimator, so that a vehicle far from the car can find it again."""
+    cfg = Config()
+    tr = Tracker(cfg, TargetEstimator(EstimatorParams()))
+    tr.on_home(ev.HomePosition(47.0, 8.0, 400.0, 0.0, 0.0, 0.0))
+    h = tr.geo_home
+    assert h is not None
+    lat, lon, _ = pymap3d.ned2geodetic(500.0, 0.0, 0.0, h.lat_deg, h.lon_deg, h.alt_m)
+    tr.on_attitude(ev.Attitude(0.0, 0.0, 0.0, 0.0))
+    tr.on_local_position(ev.LocalPosition(0.0, 0, 0.0, 0.0, -10.0, 0.0, 0.0, 0.0), 0.0)
+    tr.on_detection(ev.GeoDetection(round(lat * 1e7), round(lon * 1e7), h.alt_m, 0.5, (5.0, 0.0, 0.0), 0.2))
+    assert (tr.counters.detections_out_of_range, tr.counters.detections_too_fast) == (0, 0)
+    assert tr.counters.detections == 1

@@ -4,8 +4,9 @@ Checked by the tracker on every measurement before the estimator sees it; a dete
 fails is counted by reason and dropped, so it can neither move the track nor feed a new one
 (companion.estimation.confirmation):
 
-- ``out_of_range``: its ground position is farther from the vehicle than the camera can see
-  (``max_range_m``; ``default_max_range_m`` derives it from the camera model);
+- ``out_of_range``: its ground position is farther from the vehicle than ``max_range_m``: for
+  an image detection what the camera can see (``default_max_range_m`` derives it from the
+  camera model); a geo or FOLLOW_TARGET fix has no such range unless one is configured;
 - ``too_fast``: it is farther from the track's prediction than ``max_target_speed_m_s`` explains
   in the time since the track's last accepted detection, beyond 3 sigma of noise (the track's
   and the detection's). While a track is fed at 15 Hz, that leaves about 4 m; a target that
