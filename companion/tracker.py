@@ -6,7 +6,10 @@ requests, STATUSTEXT, gimbal, telemetry). It does not know which backend runs.
 
 Modes (every transition is logged and sent as STATUSTEXT):
 
-    WAIT_VEHICLE -> WAIT_TARGET -> TRACK <-> COAST -> HOLD -> TRACK (reacquired)
+    WAIT_VEHICLE -> WAIT_TARGET -> TRACK <-> COAST -> SEARCH -> HOLD -> TRACK (reacquired)
+    SEARCH            out of sight past coast_s: fly to where the car can be by now and sweep
+                      the nose across it (companion.control.search), for up to search_s; a
+                      detection there is confirmed as any new track is, then TRACK
     any -> PILOT      the autopilot left OFFBOARD/GUIDED for a mode we did not ask for:
                       stop commanding and never ask for the mode again; with
                       tracker.retake_control the stream goes on (ignored by the autopilot)
@@ -38,7 +41,7 @@ from companion.actions import (
     Setpoint,
 )
 from companion.config import Config
-from companion.control import CameraView, law, limits, make_controller
+from companion.control import CameraView, law, limits, make_controller, search
 from companion.control.controller import Controller, ControlOutput, OwnMotion, line_of_sight
 from companion.estimation import detections, plausibility
 from companion.estimation.confirmation import ConfirmationParams
@@ -66,12 +69,14 @@ class Mode(StrEnum):
     WAIT_TARGET = "WAIT_TARGET"
     TRACK = "TRACK"
     COAST = "COAST"
+    SEARCH = "SEARCH"
     HOLD = "HOLD"
     PILOT = "PILOT"
     LINK_LOST = "LINK_LOST"
 
 
-STREAMING = (Mode.WAIT_TARGET, Mode.TRACK, Mode.COAST, Mode.HOLD)
+STREAMING = (Mode.WAIT_TARGET, Mode.TRACK, Mode.COAST, Mode.SEARCH, Mode.HOLD)
+SEARCH_YAW_GAIN_1_S = 2.0  # the swept nose is steered at this gain (the paper's k2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -175,6 +180,9 @@ class Tracker:
         self.last_summary_t_s: float | None = None
         self.gimbal_taken = False
         self.last_record: Record | None = None
+        self.last_seen: Estimate | None = None  # the last estimate while tracked: SEARCH starts there
+        self.search_start_t_s: float | None = None  # vehicle time SEARCH began (None: not searching)
+        self.search_done = False  # searched for search_s without finding the car: HOLD until it is seen
         self.counters = TrackerCounters()
         self.transitions: list[tuple[str, str]] = []
 
@@ -409,14 +417,67 @@ class Tracker:
     def _target_mode(self, t_s: float) -> tuple[Mode, Estimate | None]:
         est = self.est.estimate(t_s + self.cfg.tracker.prediction_lead_s)
         if est is None:
-            return (Mode.WAIT_TARGET if self.mode == Mode.WAIT_TARGET else Mode.HOLD), None
+            return (Mode.WAIT_TARGET if self.mode == Mode.WAIT_TARGET else self._lost_mode(t_s)), None
         age = t_s - est.last_update_s
         tc = self.cfg.tracker
         if est.is_lost or age > max(tc.coast_s, tc.detection_timeout_s):
-            return Mode.HOLD, None
+            return self._lost_mode(t_s), None
         if age > tc.detection_timeout_s:
             return Mode.COAST, est
         return Mode.TRACK, est
+
+    def _lost_mode(self, t_s: float) -> Mode:
+        """Out of sight past the coast time: SEARCH for up to search_s (once per loss), then HOLD."""
+        if self.search_done or self.last_seen is None or self.cfg.tracker.search_s <= 0.0:
+            return Mode.HOLD
+        if self.search_start_t_s is not None and t_s - self.search_start_t_s > self.cfg.tracker.search_s:
+            return Mode.HOLD
+        return Mode.SEARCH
+
+    def _search_target(self, t_s: float) -> tuple[law.TargetState, search.SearchGoal]:
+        """SEARCH: the reachable set's centre, flown against as the car (companion.control.search)."""
+        seen = self.last_seen
+        assert seen is not None and self.search_start_t_s is not None
+        last = seen.target if seen.heading_valid else replace(seen.target, speed=0.0, yaw_rate=0.0)
+        goal = search.search_goal(last, seen.cov, t_s - seen.t_s)
+        return goal.centre, goal
+
+    def _search_bearing(self, goal: search.SearchGoal, pose: detections.VehiclePose, t_s: float) -> float:
+        """Where the search's sweep points now (NED bearing, rad)."""
+        assert self.search_start_t_s is not None
+        cam, lp = self.cfg.camera, self.cfg.limits
+        return search.sweep_bearing(
+            goal, pose.north_m, pose.east_m, math.radians(cam.hfov_deg), lp.max_yaw_rate_rad_s,
+            t_s - self.search_start_t_s,
+        )  # fmt: skip
+
+    def _search_yaw_rate(self, goal: search.SearchGoal, pose: detections.VehiclePose, t_s: float) -> float:
+        """The yaw rate that steers the nose along the search's sweep (the limits layer follows)."""
+        return SEARCH_YAW_GAIN_1_S * law.wrap_pi(self._search_bearing(goal, pose, t_s) - pose.yaw_rad)
+
+    def _on_mode(self, mode: Mode, t_s: float) -> list[Action]:
+        """The transition to mode (from _target_mode), said, with the search's bookkeeping."""
+        tc = self.cfg.tracker
+        searched_s = t_s - self.search_start_t_s if self.search_start_t_s is not None else 0.0
+        if mode == Mode.TRACK:
+            self.search_start_t_s, self.search_done = None, False
+        elif mode == Mode.SEARCH:
+            self.search_start_t_s = t_s
+        elif mode == Mode.HOLD and self.mode == Mode.SEARCH:
+            self.search_done = True
+        lost_s = t_s - self.last_seen.last_update_s if self.last_seen is not None else 0.0
+        why = {
+            Mode.TRACK: "target acquired" if self.mode == Mode.WAIT_TARGET else "reacquired",
+            Mode.COAST: "no detection; following the prediction",
+            Mode.SEARCH: f"not seen for {lost_s:.1f} s; searching where it can be (up to {tc.search_s:g} s)",
+            Mode.HOLD: (
+                f"searched {searched_s:.0f} s, not found; holding position"
+                if self.mode == Mode.SEARCH
+                else "target lost; holding position"
+            ),
+            Mode.WAIT_TARGET: "",
+        }[mode]
+        return self._to(mode, why)
 
     def _step(
         self, lp: ev.LocalPosition, pose: detections.VehiclePose, dt_s: float, wall_s: float
@@ -426,13 +487,7 @@ class Tracker:
         mode, est = self._target_mode(lp.t_s)
         # PILOT with retake_control: stream, keep the mode. The reason only on a change.
         if self.mode != Mode.PILOT and mode != self.mode:
-            why = {
-                Mode.TRACK: "target acquired" if self.mode == Mode.WAIT_TARGET else "reacquired",
-                Mode.COAST: "no detection; following the prediction",
-                Mode.HOLD: "target lost; holding position",
-                Mode.WAIT_TARGET: "",
-            }[mode]
-            out += self._to(mode, why)
+            out += self._on_mode(mode, lp.t_s)
         lp_ = self.cfg.limits
         if mode == Mode.TRACK and self.mode_before_step != Mode.TRACK:
             self.controller.reset()  # (re)acquired: no shaping state from before the gap
@@ -449,6 +504,11 @@ class Tracker:
         target = est.target if est is not None else None
         if target is not None and est is not None and not est.heading_valid and self.controller.needs_course:
             target = replace(target, speed=0.0, yaw_rate=0.0)  # no course to follow yet
+        if mode == Mode.TRACK:
+            self.last_seen = est
+        goal: search.SearchGoal | None = None
+        if mode == Mode.SEARCH:
+            target, goal = self._search_target(lp.t_s)
         ctl: ControlOutput | None = None
         cmd = limits.ZERO
         if target is not None:
@@ -456,6 +516,8 @@ class Tracker:
                 cov = est.cov if est is not None else None
                 ctl = self.controller.step(own, target, dt_s if dt_s > 0.0 else self.period_s, cov)
                 cmd = limits.Command(ctl.vx, ctl.vy, ctl.yaw_rate)
+                if goal is not None:
+                    cmd = replace(cmd, yaw_rate=self._search_yaw_rate(goal, pose, lp.t_s))
             except ValueError:
                 self.counters.law_errors += 1
                 ctl = None
@@ -479,7 +541,8 @@ class Tracker:
         self.prev_cmd, self.prev_yaw = cmd, pose.yaw_rad
         vc = self.cfg.vehicle
         height_m = self.home_down_m() - pose.down_m
-        vz = -vc.altitude_gain_1_s * (vc.altitude_m - height_m)
+        climb_m = self.cfg.tracker.search_climb_m if mode == Mode.SEARCH else 0.0
+        vz = -vc.altitude_gain_1_s * (vc.altitude_m + climb_m - height_m)
         vz = min(max(vz, -vc.max_climb_m_s), vc.max_climb_m_s)
         sp = Setpoint(cmd.vx, cmd.vy, vz, cmd.yaw_rate, lp.time_boot_ms)
         out.append(sp)
@@ -525,7 +588,14 @@ class Tracker:
                 values += (("fallbacks", float(self.counters.law_fallbacks)),)
             out.append(NamedValues(lp.time_boot_ms, values))
         if self.cfg.tracker.gimbal == "track" and target is not None:
-            out += self._point_gimbal(lp.t_s, pose, target)
+            look = target
+            if goal is not None:  # the gimbal sweeps with the nose: along its bearing, at the centre's range
+                d = math.hypot(target.north - pose.north_m, target.east - pose.east_m)
+                b = self._search_bearing(goal, pose, lp.t_s)
+                look = replace(
+                    target, north=pose.north_m + d * math.cos(b), east=pose.east_m + d * math.sin(b)
+                )
+            out += self._point_gimbal(lp.t_s, pose, look)
         if self.last_summary_t_s is None:
             self.last_summary_t_s = lp.t_s
         elif lp.t_s - self.last_summary_t_s >= tm.summary_period_s:

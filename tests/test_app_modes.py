@@ -38,7 +38,7 @@ def in_order(transitions: list[tuple[str, str]], wanted: list[tuple[str, str]]) 
 
 
 async def test_occlusion_coasts_then_holds_then_tracks_again(tmp_path: Path) -> None:
-    cfg = config(detection_timeout_s=0.3, coast_s=1.5)
+    cfg = config(detection_timeout_s=0.3, coast_s=1.5, search_s=0.0)  # HOLD itself, not SEARCH first
     flight = await fly(load_scenario(SCEN / "occlusion.toml"), cfg, "px4", lockstep=True, log_dir=tmp_path)
     tr = flight.app.tracker
     assert in_order(tr.transitions, [("TRACK", "COAST"), ("COAST", "HOLD"), ("HOLD", "TRACK")])

@@ -152,7 +152,7 @@ def test_watchdog_resends_the_last_setpoint_with_its_old_stamp_then_zero_when_st
 
 
 def test_detection_gap_coasts_then_holds_then_tracks_on_reacquisition() -> None:
-    tr = make(detection_timeout_s=0.3, coast_s=1.0)
+    tr = make(detection_timeout_s=0.3, coast_s=1.0, search_s=0.0)
     fly(tr, 0.0, 3.0)
     assert tr.mode == Mode.TRACK
     fly(tr, 3.0, 3.5, target_speed=None)
@@ -236,3 +236,36 @@ def test_the_app_steps_at_50_hz_on_px4s_recorded_16_24_ms_state_stamps_with_no_w
     # The watchdog speaks only in the recording's real stalls (host gaps over two periods).
     stalls = sum(1 for a, b in itertools.pairwise(states) if b[1] - a[1] > 2 * tr.period_s)
     assert tr.counters.watchdog_setpoints <= stalls
+
+
+def test_a_lost_car_is_searched_for_where_it_can_be_then_held_and_said_so() -> None:
+    """COAST -> SEARCH past coast_s: the vehicle keeps flying after where the car can be (the
+    car was driving north at 5 m/s) with the nose on that set, and climbs by
+    search_climb_m; after search_s, HOLD, each step said in a Notice. The vehicle never moves
+    here (its state is fixed): the set's centre runs away from it, and the setpoints show it."""
+    tr = make(detection_timeout_s=0.3, coast_s=1.0, search_s=6.0, search_climb_m=5.0)
+    fly(tr, 0.0, 3.0)
+    acts = fly(tr, 3.0, 4.5, target_speed=None)
+    assert tr.mode == Mode.SEARCH
+    searching = fly(tr, 4.5, 8.0, target_speed=None)
+    sps = [a for a in searching if isinstance(a, Setpoint)]
+    assert tr.mode == Mode.SEARCH
+    assert min(a.vx for a in sps[-100:]) > 3.0  # after the car, not stopped
+    assert all(abs(a.yaw_rate) < 0.05 for a in sps)  # the set, dead ahead, fits the 80-deg frame: no sweep
+    assert all(a.vz < 0.0 for a in sps[:25])  # climbing toward altitude + search_climb_m
+    acts += searching + fly(tr, 8.0, 12.0, target_speed=None)
+    assert tr.mode == Mode.HOLD
+    assert tr.transitions[-3:] == [("TRACK", "COAST"), ("COAST", "SEARCH"), ("SEARCH", "HOLD")]
+    said = [a.text for a in acts if isinstance(a, Notice)]
+    assert any(t.startswith("COAST -> SEARCH: not seen for") for t in said)
+    assert any(t.startswith("SEARCH -> HOLD: searched 6 s, not found") for t in said)
+
+
+def test_a_car_seen_again_during_the_search_is_tracked() -> None:
+    tr = make(detection_timeout_s=0.3, coast_s=1.0, search_s=10.0)
+    fly(tr, 0.0, 3.0)
+    fly(tr, 3.0, 5.0, target_speed=None)
+    assert tr.mode == Mode.SEARCH
+    fly(tr, 5.0, 6.0)
+    assert tr.mode == Mode.TRACK
+    assert tr.transitions[-2:] == [("COAST", "SEARCH"), ("SEARCH", "TRACK")]

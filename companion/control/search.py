@@ -1,0 +1,80 @@
+"""SEARCH: where a lost car can be by now, and the nose swept across it. Pure.
+
+When the car has been out of sight past the coast time, the tracker flies to where it can be:
+the reachable set of a car that drives on at up to its estimated speed v (it may brake, or
+stop under cover) turning up to max(|estimated turn rate|, SEARCH_TURN_RAD_S). Its centre is
+the last estimate rolled forward (eq. 4, the turn rate fading as the predictive law predicts
+it, companion.control.car_prediction) by half the way, v tau / 2, between the car stopped
+where it was last seen and the car driven on at full speed; its radius
+
+    radius(tau) = sigma_0 + sigma_v tau + v tau / 2 + v tau min(omega_max tau / 2, 1)
+
+(sigma_0 the position 1-sigma when last seen, sigma_v the speed's; then half the way along
+the road, and the sideways reach of a turn held for tau, at most v tau). The law flies
+against the set's centre as if it were the car, and the nose (a gimbal with it) sweeps the
+bearing to the centre by the set's half-angle as seen from the vehicle, less half the camera's
+field of view, all the way round from inside the set; a set narrower than the frame is not
+swept.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.control.car_prediction import predict_car
+from companion.control.law import TargetState, wrap_pi
+
+__all__ = ["SEARCH_TURN_RAD_S", "SWEEP_MAX_RAD", "SearchGoal", "search_goal", "sweep_bearing"]
+
+SEARCH_TURN_RAD_S = math.radians(30.0)  # a car can turn this hard whatever its last estimate said
+SWEEP_MAX_RAD = math.pi  # inside the set, the nose swings all the way round
+SWEEP_YAW_RATE_SHARE = 0.7  # the sweep uses this share of the yaw-rate limit
+SWEEP_MIN_PERIOD_S = 2.0
+TURN_DECAY_S = 1.5  # the car's last turn fades with this time constant (the predictive law's default)
+
+
+@dataclass(frozen=True, slots=True)
+class SearchGoal:
+    """Where the car can be tau_s after it was last seen: the set's centre (as a car, m, rad,
+    m/s) and its radius, m."""
+
+    centre: TargetState
+    radius_m: float
+    tau_s: float
+
+
+def search_goal(last: TargetState, cov: np.ndarray | None, tau_s: float) -> SearchGoal:
+    """The reachable set tau_s after the car was last seen as ``last`` (cov: the estimator's 5x5
+    over north, east, heading, speed, yaw rate at that time, or None)."""
+    tau = max(tau_s, 0.0)
+    car = predict_car(last, None, np.array([0.5 * tau]), TURN_DECAY_S)  # v tau / 2 along the path
+    v = max(last.speed, 0.0)
+    omega_max = max(abs(last.yaw_rate), SEARCH_TURN_RAD_S)
+    sigma_0 = sigma_v = 0.0
+    if cov is not None:
+        sigma_0 = math.sqrt(max(0.5 * (float(cov[0, 0]) + float(cov[1, 1])), 0.0))
+        sigma_v = math.sqrt(max(float(cov[3, 3]), 0.0))
+    radius = sigma_0 + sigma_v * tau + 0.5 * v * tau + v * tau * min(0.5 * omega_max * tau, 1.0)
+    heading = math.atan2(float(car.ve_m_s[0]), float(car.vn_m_s[0])) if v > 0.0 else last.heading
+    centre = TargetState(float(car.north_m[0]), float(car.east_m[0]), heading, 0.5 * v, 0.0)
+    return SearchGoal(centre, radius, tau)
+
+
+def sweep_bearing(
+    goal: SearchGoal, north_m: float, east_m: float, hfov_rad: float, max_yaw_rate_rad_s: float, t_s: float
+) -> float:
+    """The bearing (NED, rad) the nose should point at t_s (s into the search) from (north_m,
+    east_m): the centre's, swept sinusoidally across the set."""
+    dn, de = goal.centre.north - north_m, goal.centre.east - east_m
+    centre_bearing = math.atan2(de, dn)
+    distance = max(math.hypot(dn, de), 1e-3)
+    half_set = math.atan2(goal.radius_m, distance) if goal.radius_m < distance else math.pi
+    amplitude = min(max(half_set - 0.5 * hfov_rad, 0.0), SWEEP_MAX_RAD)
+    if amplitude == 0.0:
+        return centre_bearing
+    # one swing's peak yaw rate, amplitude * 2 pi / period, within the share of the limit
+    period = max(2.0 * math.pi * amplitude / (SWEEP_YAW_RATE_SHARE * max_yaw_rate_rad_s), SWEEP_MIN_PERIOD_S)
+    return wrap_pi(centre_bearing + amplitude * math.sin(2.0 * math.pi * t_s / period))
