@@ -3,10 +3,30 @@
 Errors follow LAW.md from true positions: d the horizontal distance, e2 = line-of-sight bearing
 minus yaw (pointing), e3 = target course minus bearing (alignment), all wrapped to (-pi, pi].
 Everything except ``distance_m.min`` before the first sample is measured after settle_s. In
-view means inside the camera's field of view (occlusion aside); a lost event is a stretch out
-of view longer than LOST_AFTER_S. Lateral acceleration is the horizontal acceleration across
-the velocity (the centripetal load of a turn); accel_rms the RMS of the horizontal acceleration
-(the control effort).
+view means inside the camera's field of view (occlusion aside); a lost event
+(``lost_events``, ``longest_loss_s``) is a stretch out of view longer than LOST_AFTER_S. Lateral
+acceleration is the horizontal acceleration across the velocity (the centripetal load of a
+turn); accel_rms the RMS of the horizontal acceleration (the control effort).
+
+Losses and reacquisition (class LossLog), from the truth alone, after settle_s. The car is
+*detectable* at a sample when it is in view and not occluded (``target.visible``); this is
+what the camera could see, whatever the tracker does with it.
+
+- ``losses``: stretches of more than LOST_AFTER_S in which the car is not detectable. A loss
+  lasts until the car is reacquired: a glimpse shorter than REACQUIRE_S between two such
+  stretches does not end it (both are one loss).
+- ``losses_reacquired``: losses after which the car is detectable continuously for at least
+  REACQUIRE_S before the run ends; the loss ends at the start of that stretch.
+- ``reacquire_s``: per reacquired loss, in order, the time from when the car could be seen again
+  in principle to the start of that stretch: from the end of the car's last occlusion within
+  the loss if it was occluded in it (a car that comes out of a tunnel into view is reacquired
+  at once: 0 s), else from the loss's start (out of frame only: the whole loss).
+  ``reacquire_median_s``, ``reacquire_max_s``: their median and largest, None without one.
+- ``loss_d_m``: per loss, the largest horizontal distance from its start to its end (the
+  sample that starts the reacquisition included; the run's end for a loss never reacquired);
+  ``loss_d_max_m`` the largest of them, None without a loss.
+- ``ends_lost``: the run ended inside a loss (not reacquired, or in view for less than
+  REACQUIRE_S at the end).
 """
 
 from __future__ import annotations
@@ -14,6 +34,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import statistics
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -22,6 +43,7 @@ from sim_bridge.models.target import TargetTruth
 from sim_bridge.models.vehicle import VehicleState
 
 LOST_AFTER_S = 1.0
+REACQUIRE_S = 1.0  # detectable this long without a break after a loss: reacquired
 TRACE_FIELDS = (
     "t_s", "mode", "armed", "offboard", "north", "east", "down", "vn", "ve", "vd", "roll", "pitch",
     "yaw", "yaw_rate", "target_north", "target_east", "target_heading", "target_speed",
@@ -65,6 +87,90 @@ def _r(x: float) -> float:
     return round(float(x), 6)
 
 
+class LossLog:
+    """Losses of the car and their reacquisition, sample by sample (the module docstring's
+    definitions). ``record`` every sample after settle, in time order; ``summary`` at the end."""
+
+    def __init__(self) -> None:
+        self.last_t_s = 0.0
+        self.gap_start_s: float | None = None  # the current stretch not detectable: its start
+        self.gap_d_m = 0.0  # and its largest distance
+        self.loss_start_s: float | None = None  # inside a loss (not yet reacquired): its start
+        self.loss_d_m = 0.0  # its largest distance so far
+        self.view_start_s: float | None = None  # inside a loss, detectable again since then
+        self.view_d_m = 0.0  # the distance at view_start_s (the loss's end if it is confirmed)
+        self.window_d_m = 0.0  # the largest distance since view_start_s
+        self.last_occluded_s: float | None = None  # the last sample the car was occluded
+        self.occlusion_end_s: float | None = None  # the first sample visible after it
+        self.prev_visible: bool | None = None
+        self.reacquire_s: list[float] = []
+        self.loss_d: list[float] = []  # per loss closed so far, reacquired or not
+        self.reacquired = 0
+
+    def record(self, t_s: float, in_view: bool, visible: bool, d_m: float) -> None:
+        self.last_t_s = t_s
+        if not visible:
+            self.last_occluded_s = t_s
+        elif self.prev_visible is False:
+            self.occlusion_end_s = t_s
+        self.prev_visible = visible
+        if not (in_view and visible):
+            if self.view_start_s is not None:  # a glimpse inside a loss, too short to end it
+                self.loss_d_m = max(self.loss_d_m, self.window_d_m)
+                self.view_start_s = None
+            if self.gap_start_s is None:
+                self.gap_start_s, self.gap_d_m = t_s, d_m
+            else:
+                self.gap_d_m = max(self.gap_d_m, d_m)
+            return
+        if self.gap_start_s is not None:  # detectable again
+            if self.loss_start_s is not None:
+                self.loss_d_m = max(self.loss_d_m, self.gap_d_m)
+            elif t_s - self.gap_start_s > LOST_AFTER_S:
+                self.loss_start_s, self.loss_d_m = self.gap_start_s, self.gap_d_m
+            self.gap_start_s = None
+            if self.loss_start_s is not None:
+                self.view_start_s, self.view_d_m, self.window_d_m = t_s, d_m, d_m
+        elif self.view_start_s is not None:
+            self.window_d_m = max(self.window_d_m, d_m)
+        if self.view_start_s is not None and t_s - self.view_start_s >= REACQUIRE_S - 1e-9:
+            self._reacquired(self.view_start_s)
+
+    def _reacquired(self, at_s: float) -> None:
+        start = self.loss_start_s
+        assert start is not None
+        occluded = self.last_occluded_s is not None and self.last_occluded_s >= start
+        clock = self.occlusion_end_s if occluded and self.occlusion_end_s is not None else start
+        self.reacquire_s.append(at_s - clock)
+        self.loss_d.append(max(self.loss_d_m, self.view_d_m))
+        self.reacquired += 1
+        self.loss_start_s = self.view_start_s = None
+
+    def summary(self) -> dict[str, Any]:
+        """The report's loss keys; a loss still open at the last sample counts, never reacquired."""
+        loss_d = list(self.loss_d)
+        if self.loss_start_s is not None:
+            d = self.loss_d_m
+            if self.gap_start_s is not None:
+                d = max(d, self.gap_d_m)
+            if self.view_start_s is not None:
+                d = max(d, self.window_d_m)
+            loss_d.append(d)
+        elif self.gap_start_s is not None and self.last_t_s - self.gap_start_s > LOST_AFTER_S:
+            loss_d.append(self.gap_d_m)
+        times = self.reacquire_s
+        return {
+            "losses": len(loss_d),
+            "losses_reacquired": self.reacquired,
+            "reacquire_s": [_r(x) for x in times],
+            "reacquire_median_s": _r(statistics.median(times)) if times else None,
+            "reacquire_max_s": _r(max(times)) if times else None,
+            "loss_d_m": [_r(x) for x in loss_d],
+            "loss_d_max_m": _r(max(loss_d)) if loss_d else None,
+            "ends_lost": len(loss_d) > self.reacquired,
+        }
+
+
 class GroundTruth:
     """Accumulates the report's numbers step by step (no time series kept)."""
 
@@ -92,6 +198,7 @@ class GroundTruth:
         self.max_yaw_rate = 0.0
         self.accel_sq = 0.0
         self.modes: list[str] = []
+        self.loss_log = LossLog()
 
     def record(self, s: Sample) -> None:
         if not self.modes or self.modes[-1] != s.mode:
@@ -106,6 +213,7 @@ class GroundTruth:
         e2 = s.e2_rad
         self.e2_max, self.e2_sq = max(self.e2_max, abs(e2)), self.e2_sq + e2 * e2
         self.e3_max = max(self.e3_max, abs(s.e3_rad))
+        self.loss_log.record(s.t_s, s.in_view, s.target.visible, d)
         self.offboard_n += s.offboard
         if s.in_view:
             self.in_view_n += 1
@@ -150,6 +258,7 @@ class GroundTruth:
             "in_view_fraction": _r(self.in_view_n / n),
             "lost_events": self.lost_events,
             "longest_loss_s": _r(self.longest_loss_s),
+            **self.loss_log.summary(),
             "vehicle": {
                 "max_speed": _r(self.max_speed),
                 "max_lateral_accel": _r(self.max_lat_acc),

@@ -113,8 +113,9 @@ def test_a_car_faster_than_the_airframe_is_lost_held_and_marked_infeasible(short
     )
     path = short_suite / "fast.toml"
     path.write_text(fast, encoding="utf-8")
-    r = evaluation.fly(RunSpec(str(path), "paper", 3.0, 0, "oracle"))
+    r = evaluation.fly(RunSpec(str(path), "paper", 3.0, 0, "oracle", search=False))  # COAST -> HOLD
     assert r.lost_events >= 1 and r.in_view_fraction < 0.5 and r.hold_fraction > 0.3
+    assert r.losses == 1 and r.ends_lost and r.loss_d_max_m > 50.0  # the car drives off for good
     f = r.feasibility
     assert not f.feasible and (f.target_speed_max_m_s, f.airframe_speed_max_m_s) == (16.0, 12.0)
     assert f.target_lateral_accel_max_m_s2 == pytest.approx(16.0 * math.radians(30.0))
@@ -199,6 +200,8 @@ def test_the_suite_has_every_manoeuvre_with_a_real_trackers_camera() -> None:
         assert wanted in names
     for wanted in ("stop-and-go", "accelerate", "swerve", "random-1", "random-2", "random-3"):
         assert wanted in names
+    for wanted in ("occlusion-hard-turn", "swerve-out-of-frame", "stop-under-cover", "tunnel-at-speed"):
+        assert wanted in names  # issue 18: the car is lost (tests/test_loss_metrics.py)
     for path in evaluation.suite_files(SUITE):
         cam = load_scenario(path).camera
         assert cam.noise_m > 0.0 and cam.noise_px > 0.0 and cam.latency_s > 0.0 and cam.dropout > 0.0

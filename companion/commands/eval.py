@@ -10,7 +10,7 @@ from companion import control
 from companion.config import load_config
 from companion.errors import RuntimeFailure, UsageError
 from companion.evaluation import harness as evaluation
-from sim_bridge.scenario import load_scenario, scenario_dirs
+from sim_bridge.scenario import ScenarioError, find_scenario, load_scenario, scenario_dirs
 
 # The source tree's suite, else the installed copy (the Docker image puts it under /etc).
 DEFAULT_SUITE = next(
@@ -30,6 +30,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "or --cluster.",
     )
     p.add_argument("--suite", type=Path, default=DEFAULT_SUITE, help="folder of scenario .toml files")
+    p.add_argument(
+        "--scenario",
+        action="append",
+        metavar="NAME",
+        help="fly only this scenario instead of the whole suite: a file, a name in --suite "
+        "(tunnel-at-speed) or in the scenario folders (suite/tunnel-at-speed); repeatable",
+    )
     p.add_argument(
         "--laws",
         default=",".join(evaluation.DEFAULT_LAWS),
@@ -54,6 +61,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--autopilots",
         default="px4",
         help=f"comma-separated plant flavours among {', '.join(evaluation.AUTOPILOTS)} (default: px4)",
+    )
+    p.add_argument(
+        "--search",
+        choices=tuple(evaluation.SEARCHES),
+        default="on",
+        help="on: the tracker's SEARCH as configured ([tracker] search_s); off: search_s = 0, COAST "
+        "straight to HOLD; both: every run with and without it, side by side (default: on)",
     )
     p.add_argument(
         "--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)"
@@ -93,6 +107,23 @@ def _autopilots(text: str) -> list[str]:
     return names
 
 
+def _scenario_files(names: list[str], suite: Path) -> list[Path]:
+    """--scenario's files: a path, a name in the suite folder, or a name find_scenario knows."""
+    files = []
+    for name in names:
+        in_suite = suite / f"{name.removesuffix('.toml')}.toml"
+        if not Path(name).is_file() and in_suite.is_file():
+            files.append(in_suite)
+            continue
+        try:
+            files.append(find_scenario(name))
+        except ScenarioError:
+            raise UsageError(
+                f"--scenario {name!r}: no such file, nor in {suite} or the scenario folders"
+            ) from None
+    return sorted(set(files))
+
+
 def run(args: argparse.Namespace) -> int:
     laws = _laws(args.laws)
     autopilots = _autopilots(args.autopilots)
@@ -102,9 +133,12 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--seeds {args.seeds}: expected at least 1")
     if args.jobs < 1:
         raise UsageError(f"--jobs {args.jobs}: expected at least 1")
-    if not args.suite.is_dir():
+    if args.scenario:
+        files = _scenario_files(args.scenario, args.suite)
+    elif not args.suite.is_dir():
         raise UsageError(f"--suite {args.suite}: no such folder")
-    files = evaluation.suite_files(args.suite)
+    else:
+        files = evaluation.suite_files(args.suite)
     if not files:
         raise UsageError(f"--suite {args.suite}: no .toml scenario files in it")
     for path in files:  # a bad file fails here, in one line, before any run starts
@@ -121,7 +155,10 @@ def run(args: argparse.Namespace) -> int:
     if args.config is not None:
         load_config(args.config)  # a bad file fails here, in one line, before any run starts
         config = str(args.config.resolve())
-    specs = evaluation.make_specs(files, laws, args.seeds, airframes, args.source, plants, autopilots, config)
+    searches = evaluation.SEARCHES[args.search]
+    specs = evaluation.make_specs(
+        files, laws, args.seeds, airframes, args.source, plants, autopilots, config, searches
+    )
     progress = None if args.quiet else evaluation.text_progress()
     try:
         results = evaluation.run_all(specs, jobs=args.jobs, cluster=args.cluster, progress=progress)

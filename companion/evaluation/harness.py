@@ -19,7 +19,16 @@ camera model's pinhole on its mount, which here turns with the airframe's roll a
 lost events (out of view longer than report.LOST_AFTER_S); horizontal distance error
 |d - R| as RMS and max; max |e2| (nose-to-target bearing); max lateral acceleration; control
 effort (RMS horizontal acceleration); and, on the models, the fraction of time the tracker
-held (HOLD). All over t >= the scenario's settle_s.
+held (HOLD). All over t >= the scenario's settle_s. Losses and their reacquisition
+(sim_bridge.report.LossLog: a loss is more than LOST_AFTER_S in which the car cannot be seen,
+out of view or occluded; reacquired when it is seen again for REACQUIRE_S without a break): the
+losses per run, the share of them reacquired and the median and worst time to reacquire
+(pooled over every loss of the runs a row combines), the largest distance during a loss, and
+the share of runs that end with the car lost.
+
+SEARCH (the tracker's mode between COAST and HOLD, ``[tracker] search_s``): a spec flies with
+the configuration's search_s (``search`` true, the app as configured) or with search_s = 0,
+straight from COAST to HOLD (``search`` false); ``companion eval --search both`` flies both.
 
 Target sources (companion.evaluation.sources): the app's estimator; "estimator-ungated", the
 same with the course always flagged valid (a diagnostic of the tracker's course gate); or
@@ -61,6 +70,7 @@ __all__ = [
     "AUTOPILOTS",
     "METRICS",
     "PLANTS",
+    "SEARCHES",
     "SOURCES",
     "RunResult",
     "RunSpec",
@@ -77,6 +87,7 @@ AIRFRAMES_M_S2 = (2.0, 3.0, 5.0)  # the issue's airframes: maximum horizontal ac
 DEFAULT_LAWS = ("paper", "ardupilot-follow", "px4-follow", "paper-plus")
 PLANTS = ("models", "mavlink")
 AUTOPILOTS = ("px4", "ardupilot")
+SEARCHES = {"on": (True,), "off": (False,), "both": (True, False)}  # --search: RunSpec.search values
 MAVLINK_ANSWER_TIMEOUT_S = 2.0  # lockstep: a loaded machine slows the run, it does not change it
 WALL_TIMEOUT_MAX_S = (60.0, 10.0)  # tracker.link_timeout_s, state_timeout_s: their largest values
 SOLVER_BUDGET_MAX_MS = 1000.0  # predictive.solver_budget_ms: its largest value
@@ -86,7 +97,9 @@ AGREE_RELATIVE = 0.2
 AGREE_DISTANCE_M = 0.5
 AGREE_E2_DEG = 3.0
 
-# (key, header, unit, how seeds are combined in the summary)
+# (key, header, unit, how the runs of a row are combined in the summary): "mean" over seeds, and
+# over the scenarios' means in the overall rows; "max" the largest; "share" (reacquired losses
+# over losses) and "median" (of the times to reacquire) pooled over every loss of the row's runs.
 METRICS = (
     ("in_view_fraction", "in view", "%", "mean"),
     ("lost_events", "lost", "count", "mean"),
@@ -96,6 +109,12 @@ METRICS = (
     ("lateral_accel_max_m_s2", "max a_lat", "m/s^2", "mean"),
     ("control_effort_rms_m_s2", "effort", "m/s^2 rms", "mean"),
     ("hold_fraction", "hold", "%", "mean"),
+    ("losses", "losses", "count", "mean"),
+    ("reacquired_fraction", "reacquired", "%", "share"),
+    ("reacquire_median_s", "reacquire median", "s", "median"),
+    ("reacquire_max_s", "reacquire worst", "s", "max"),
+    ("loss_d_max_m", "d max in a loss", "m", "max"),
+    ("ends_lost_fraction", "ends lost", "%", "mean"),
 )
 
 
@@ -111,6 +130,7 @@ class RunSpec:
     plant: str = "models"  # one of PLANTS (module docstring)
     autopilot: str = "px4"  # the plant's flavour, one of AUTOPILOTS
     config: str = ""  # the app's configuration file ("": the defaults, configs/default.toml's)
+    search: bool = True  # SEARCH as configured ([tracker] search_s); False: search_s = 0, COAST -> HOLD
 
 
 @dataclass(frozen=True, slots=True)
@@ -139,6 +159,27 @@ class RunResult:
     control_effort_rms_m_s2: float
     hold_fraction: float
     feasibility: Feasibility
+    losses: int = 0  # sim_bridge.report's loss keys (its module docstring)
+    losses_reacquired: int = 0
+    reacquire_s: tuple[float, ...] = ()  # per reacquired loss
+    loss_d_max_m: float | None = None  # None: no loss (not NaN: NaN is unequal to itself)
+    ends_lost: bool = False
+
+    @property
+    def reacquired_fraction(self) -> float:
+        return self.losses_reacquired / self.losses if self.losses else math.nan
+
+    @property
+    def reacquire_median_s(self) -> float:
+        return float(np.median(self.reacquire_s)) if self.reacquire_s else math.nan
+
+    @property
+    def reacquire_max_s(self) -> float:
+        return max(self.reacquire_s, default=math.nan)
+
+    @property
+    def ends_lost_fraction(self) -> float:
+        return float(self.ends_lost)
 
 
 @dataclass(slots=True)
@@ -181,7 +222,8 @@ def run_config(spec: RunSpec, sc: Scenario) -> Config:
     wall clock is the host's speed, not the flight's, and a loaded host must not fire them (on
     the models the tracker's clock is plant time and they cannot fire in a run anyway). So is
     the predictive law's solver budget (OSQP's own wall-clock time limit): a loaded host would
-    otherwise decide which steps fall back, and the per-step cost is bench_predictive's to show."""
+    otherwise decide which steps fall back, and the per-step cost is bench_predictive's to show.
+    Without search (spec.search false) the tracker's search_s is 0: COAST goes straight to HOLD."""
     cfg = load_config(spec.config or None)
     airframe = sc.vehicle.limits
     return replace(
@@ -192,7 +234,10 @@ def run_config(spec: RunSpec, sc: Scenario) -> Config:
         vehicle=replace(cfg.vehicle, autopilot=spec.autopilot, altitude_m=sc.vehicle.alt),
         camera=calibrated_camera(cfg.camera, sc),
         tracker=replace(
-            cfg.tracker, link_timeout_s=WALL_TIMEOUT_MAX_S[0], state_timeout_s=WALL_TIMEOUT_MAX_S[1]
+            cfg.tracker,
+            link_timeout_s=WALL_TIMEOUT_MAX_S[0],
+            state_timeout_s=WALL_TIMEOUT_MAX_S[1],
+            search_s=cfg.tracker.search_s if spec.search else 0.0,
         ),
         predictive=replace(cfg.predictive, solver_budget_ms=SOLVER_BUDGET_MAX_MS),
     )
@@ -255,6 +300,11 @@ def fly(spec: RunSpec, trace: Trace | None = None) -> RunResult:
         control_effort_rms_m_s2=float(report["vehicle"]["accel_rms"]),
         hold_fraction=float(tracker.get("hold_fraction", math.nan)),
         feasibility=feasibility(sc),
+        losses=int(report["losses"]),
+        losses_reacquired=int(report["losses_reacquired"]),
+        reacquire_s=tuple(float(x) for x in report["reacquire_s"]),
+        loss_d_max_m=None if report["loss_d_max_m"] is None else float(report["loss_d_max_m"]),
+        ends_lost=bool(report["ends_lost"]),
     )
 
 
@@ -275,19 +325,21 @@ def make_specs(
     plants: Iterable[str] = ("models",),
     autopilots: Iterable[str] = ("px4",),
     config: str = "",
+    searches: Iterable[bool] = (True,),
 ) -> list[RunSpec]:
-    """Every (scenario, law, airframe, seed, plant, autopilot), sorted."""
-    paths, laws, airframes, plants, autopilots = (
-        list(x) for x in (scenario_paths, laws, airframes, plants, autopilots)
+    """Every (scenario, law, airframe, seed, plant, autopilot, search), sorted."""
+    paths, laws, airframes, plants, autopilots, searches = (
+        list(x) for x in (scenario_paths, laws, airframes, plants, autopilots, searches)
     )
     return sorted(
-        RunSpec(str(p), name, float(a), s, source, plant, autopilot, config)
+        RunSpec(str(p), name, float(a), s, source, plant, autopilot, config, search)
         for p in paths
         for name in laws
         for a in airframes
         for s in range(seeds)
         for plant in plants
         for autopilot in autopilots
+        for search in searches
     )
 
 
@@ -343,8 +395,9 @@ def text_progress(stream: io.TextIOBase | None = None) -> Callable[[int, int], N
 
 @dataclass(frozen=True, slots=True)
 class SummaryRow:
-    """One (airframe, scenario, law, autopilot, plant): each metric averaged over the seeds;
-    "all" rows (overall) average the feasible scenarios and carry no feasibility."""
+    """One (airframe, scenario, law, autopilot, plant, search): each metric combined over the
+    seeds as METRICS says; "all" rows (overall) combine the feasible scenarios and carry no
+    feasibility. losses, losses_reacquired and reacquire_s pool every loss of the row's runs."""
 
     scenario: str
     law: str
@@ -354,53 +407,108 @@ class SummaryRow:
     autopilot: str = "px4"
     plant: str = "models"
     feasibility: Feasibility | None = None
+    search: bool = True
+    losses: int = 0
+    losses_reacquired: int = 0
+    reacquire_s: tuple[float, ...] = ()
 
     @property
     def feasible(self) -> bool:
         return self.feasibility is None or self.feasibility.feasible
 
 
+def _combine(
+    how: str, values: Sequence[float | None], losses: int, reacquired: int, times: Sequence[float]
+) -> float:
+    """One METRICS value of a row from its parts' values and its pooled losses (nan: none)."""
+    if how == "share":
+        return reacquired / losses if losses else math.nan
+    if how == "median":
+        return float(np.median(times)) if times else math.nan
+    if how == "max":
+        return max((v for v in values if v is not None and not math.isnan(v)), default=math.nan)
+    return float(np.mean(values))
+
+
+def _combined(
+    parts: Sequence[Any], value: Callable[[Any, str], float | None]
+) -> tuple[dict[str, float], int, int, tuple[float, ...]]:
+    losses = sum(p.losses for p in parts)
+    reacquired = sum(p.losses_reacquired for p in parts)
+    times = tuple(t for p in parts for t in p.reacquire_s)
+    values = {
+        key: _combine(how, [value(p, key) for p in parts], losses, reacquired, times)
+        for key, _, _, how in METRICS
+    }
+    return values, losses, reacquired, times
+
+
 def summarize(results: Iterable[RunResult]) -> list[SummaryRow]:
-    groups: dict[tuple[float, str, str, str, str], list[RunResult]] = {}
+    groups: dict[tuple[float, str, str, str, str, bool], list[RunResult]] = {}
     for r in results:
-        key = (r.spec.max_accel_m_s2, r.scenario, r.spec.law, r.spec.autopilot, r.spec.plant)
-        groups.setdefault(key, []).append(r)
+        s = r.spec
+        groups.setdefault((s.max_accel_m_s2, r.scenario, s.law, s.autopilot, s.plant, s.search), []).append(r)
     rows = []
-    for (accel, scenario, name, autopilot, plant), group in sorted(groups.items()):
-        values = {key: float(np.mean([getattr(r, key) for r in group])) for key, *_ in METRICS}
+    for (accel, scenario, name, autopilot, plant, search), group in sorted(groups.items()):
+        values, losses, reacquired, times = _combined(group, getattr)
         rows.append(
-            SummaryRow(scenario, name, accel, len(group), values, autopilot, plant, group[0].feasibility)
+            SummaryRow(
+                scenario,
+                name,
+                accel,
+                len(group),
+                values,
+                autopilot,
+                plant,
+                group[0].feasibility,
+                search,
+                losses,
+                reacquired,
+                times,
+            )
         )
     return rows
 
 
 def _fmt(key: str, value: float) -> str:
+    if math.isnan(value):
+        return "-"
     if key.endswith("fraction"):
         return f"{100.0 * value:.1f}"
     return f"{value:.2f}"
 
 
+def _on_off(search: bool) -> str:
+    return "on" if search else "off"
+
+
 def to_markdown(rows: Sequence[SummaryRow]) -> str:
     head = ["airframe (m/s^2)", "scenario", "law", *[f"{h} ({u})" for _, h, u, _ in METRICS]]
-    head += ["autopilot", "plant"]
+    head += ["autopilot", "plant", "search"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         scenario = r.scenario if r.feasible else f"{r.scenario} (infeasible)"
         cells = [f"{r.max_accel_m_s2:g}", scenario, r.law, *[_fmt(k, r.values[k]) for k, *_ in METRICS]]
-        lines.append("| " + " | ".join([*cells, r.autopilot, r.plant]) + " |")
+        lines.append("| " + " | ".join([*cells, r.autopilot, r.plant, _on_off(r.search)]) + " |")
     return "\n".join(lines) + "\n"
 
 
 def overall(rows: Sequence[SummaryRow]) -> list[SummaryRow]:
-    """Per (plant, autopilot, law, airframe): the mean over the feasible scenarios' means."""
-    groups: dict[tuple[float, str, str, str], list[SummaryRow]] = {}
+    """Per (plant, autopilot, law, airframe, search): the mean over the feasible scenarios'
+    means; the largest of their largest; shares and medians pooled over all their losses."""
+    groups: dict[tuple[float, str, str, str, bool], list[SummaryRow]] = {}
     for r in rows:
         if r.feasible:
-            groups.setdefault((r.max_accel_m_s2, r.law, r.autopilot, r.plant), []).append(r)
+            groups.setdefault((r.max_accel_m_s2, r.law, r.autopilot, r.plant, r.search), []).append(r)
     out = []
-    for (accel, name, autopilot, plant), group in sorted(groups.items()):
-        values = {key: float(np.mean([g.values[key] for g in group])) for key, *_ in METRICS}
-        out.append(SummaryRow("all", name, accel, sum(g.runs for g in group), values, autopilot, plant))
+    for (accel, name, autopilot, plant, search), group in sorted(groups.items()):
+        values, losses, reacquired, times = _combined(group, lambda g, key: g.values[key])
+        runs = sum(g.runs for g in group)
+        out.append(
+            SummaryRow(
+                "all", name, accel, runs, values, autopilot, plant, None, search, losses, reacquired, times
+            )
+        )
     return out
 
 
@@ -425,14 +533,22 @@ def to_csv(rows: Sequence[SummaryRow]) -> str:
     writer = csv.writer(buf, lineterminator="\n")
     feas = [f.name for f in fields(Feasibility)]
     head = ["max_accel_m_s2", "scenario", "law", "runs", *[k for k, *_ in METRICS], "autopilot", "plant"]
-    writer.writerow([*head, *feas, "feasible"])
+    writer.writerow([*head, "search", *feas, "feasible"])
     for r in rows:
         values = [f"{r.values[k]:.6g}" for k, *_ in METRICS]
         f = r.feasibility
         car = [f"{getattr(f, k):.6g}" for k in feas] if f is not None else [""] * len(feas)
-        writer.writerow(
-            [r.max_accel_m_s2, r.scenario, r.law, r.runs, *values, r.autopilot, r.plant, *car, r.feasible]
-        )
+        cells = [
+            r.max_accel_m_s2,
+            r.scenario,
+            r.law,
+            r.runs,
+            *values,
+            r.autopilot,
+            r.plant,
+            _on_off(r.search),
+        ]
+        writer.writerow([*cells, *car, r.feasible])
     return buf.getvalue()
 
 
@@ -545,10 +661,13 @@ def write_outputs(results: Sequence[RunResult], out_dir: Path, figures: bool = T
     if figures:
         from companion.evaluation.heatmaps import heatmaps
 
-        groups = sorted({(r.plant, r.autopilot) for r in rows})
-        for plant, autopilot in groups:
-            suffix = "" if len(groups) == 1 else f"-{plant}-{autopilot}"
-            group = [r for r in rows if (r.plant, r.autopilot) == (plant, autopilot)]
+        groups = sorted({(r.plant, r.autopilot, r.search) for r in rows})
+        by_flavour = len({g[:2] for g in groups}) > 1
+        by_search = len({g[2] for g in groups}) > 1
+        for plant, autopilot, search in groups:
+            suffix = f"-{plant}-{autopilot}" if by_flavour else ""
+            suffix += f"-search-{_on_off(search)}" if by_search else ""
+            group = [r for r in rows if (r.plant, r.autopilot, r.search) == (plant, autopilot, search)]
             paths += heatmaps(group, out_dir, suffix)
     return paths
 
