@@ -2,19 +2,21 @@
 
 When the car has been out of sight past the coast time, the tracker flies to where it can be:
 the reachable set of a car that drives on at up to its estimated speed v (it may brake, or
-stop under cover) turning up to max(|estimated turn rate|, SEARCH_TURN_RAD_S). Its centre is
-the last estimate rolled forward (eq. 4, the turn rate fading as the predictive law predicts
-it, companion.control.car_prediction) by half the way, v tau / 2, between the car stopped
-where it was last seen and the car driven on at full speed; its radius
+stop under cover) turning up to max(|estimated turn rate|, SEARCH_TURN_RAD_S). The law flies
+against the car driven on (the last estimate rolled forward at v, eq. 4, the turn rate fading
+as the predictive law predicts it, companion.control.car_prediction): on the suite's loss
+scenarios that reacquired 31-35 % of the losses against 14-15 % for the set's middle (half the
+way), which left the vehicle behind a car that kept going (docs/evaluation.md). The set's radius
+about that point
 
-    radius(tau) = sigma_0 + sigma_v tau + v tau / 2 + v tau min(omega_max tau / 2, 1)
+    radius(tau) = sigma_0 + sigma_v tau + v tau + v tau min(omega_max tau / 2, 1)
 
-(sigma_0 the position 1-sigma when last seen, sigma_v the speed's; then half the way along
-the road, and the sideways reach of a turn held for tau, at most v tau). The law flies
-against the set's centre as if it were the car, and the nose (a gimbal with it) sweeps the
-bearing to the centre by the set's half-angle as seen from the vehicle, less half the camera's
-field of view, all the way round from inside the set; a set narrower than the frame is not
-swept.
+(sigma_0 the position 1-sigma when last seen, sigma_v the speed's; then the way back to where
+it was seen, the car stopped at once, and the sideways reach of a turn held for tau, at most
+v tau). The nose (a gimbal
+with it) sweeps the bearing to the car driven on by the set's half-angle as seen from the
+vehicle, less half the camera's field of view, all the way round from inside the set; a set
+narrower than the frame is not swept.
 """
 
 from __future__ import annotations
@@ -38,8 +40,8 @@ TURN_DECAY_S = 1.5  # the car's last turn fades with this time constant (the pre
 
 @dataclass(frozen=True, slots=True)
 class SearchGoal:
-    """Where the car can be tau_s after it was last seen: the set's centre (as a car, m, rad,
-    m/s) and its radius, m."""
+    """Where the car can be tau_s after it was last seen: the car driven on (m, rad, m/s), the
+    point the search flies against and sweeps about, and the set's radius about it, m."""
 
     centre: TargetState
     radius_m: float
@@ -50,16 +52,16 @@ def search_goal(last: TargetState, cov: np.ndarray | None, tau_s: float) -> Sear
     """The reachable set tau_s after the car was last seen as ``last`` (cov: the estimator's 5x5
     over north, east, heading, speed, yaw rate at that time, or None)."""
     tau = max(tau_s, 0.0)
-    car = predict_car(last, None, np.array([0.5 * tau]), TURN_DECAY_S)  # v tau / 2 along the path
+    car = predict_car(last, None, np.array([tau]), TURN_DECAY_S)  # the car driven on along its path
     v = max(last.speed, 0.0)
     omega_max = max(abs(last.yaw_rate), SEARCH_TURN_RAD_S)
     sigma_0 = sigma_v = 0.0
     if cov is not None:
         sigma_0 = math.sqrt(max(0.5 * (float(cov[0, 0]) + float(cov[1, 1])), 0.0))
         sigma_v = math.sqrt(max(float(cov[3, 3]), 0.0))
-    radius = sigma_0 + sigma_v * tau + 0.5 * v * tau + v * tau * min(0.5 * omega_max * tau, 1.0)
+    radius = sigma_0 + sigma_v * tau + v * tau + v * tau * min(0.5 * omega_max * tau, 1.0)
     heading = math.atan2(float(car.ve_m_s[0]), float(car.vn_m_s[0])) if v > 0.0 else last.heading
-    centre = TargetState(float(car.north_m[0]), float(car.east_m[0]), heading, 0.5 * v, 0.0)
+    centre = TargetState(float(car.north_m[0]), float(car.east_m[0]), heading, v, 0.0)
     return SearchGoal(centre, radius, tau)
 
 
