@@ -435,7 +435,7 @@ class Tracker:
         return Mode.SEARCH
 
     def _search_target(self, t_s: float) -> tuple[law.TargetState, search.SearchGoal]:
-        """SEARCH: the reachable set's centre, flown against as the car (companion.control.search)."""
+        """SEARCH: the car driven on, flown against as the car (companion.control.search)."""
         seen = self.last_seen
         assert seen is not None and self.search_start_t_s is not None
         last = seen.target if seen.heading_valid else replace(seen.target, speed=0.0, yaw_rate=0.0)
@@ -589,7 +589,7 @@ class Tracker:
             out.append(NamedValues(lp.time_boot_ms, values))
         if self.cfg.tracker.gimbal == "track" and target is not None:
             look = target
-            if goal is not None:  # the gimbal sweeps with the nose: along its bearing, at the centre's range
+            if goal is not None:  # the gimbal sweeps with the nose: along its bearing, at the goal's range
                 d = math.hypot(target.north - pose.north_m, target.east - pose.east_m)
                 b = self._search_bearing(goal, pose, lp.t_s)
                 look = replace(
