@@ -168,6 +168,8 @@ class Tracker:
         self.geo_home: detections.Home | None = None  # the same home, as geo detections take it
         self.poses: deque[_Pose] = deque()
         self.prev_cmd: limits.Command | None = None
+        self.far_approach = False  # closing from far: the limits' approach envelope applies
+        self.approach_fresh = True  # a track (re)started: far_approach decided at its next step
         self.controller = self._new_controller()
         self.law_can_fall_back = False  # the law reported a fall-back state (ControlOutput.fallback)
         self.mode_before_step = Mode.WAIT_TARGET
@@ -461,6 +463,7 @@ class Tracker:
         searched_s = t_s - self.search_start_t_s if self.search_start_t_s is not None else 0.0
         if mode == Mode.TRACK:
             self.search_start_t_s, self.search_done = None, False
+            self.approach_fresh = self.approach_fresh or self.mode != Mode.COAST
         elif mode == Mode.SEARCH:
             self.search_start_t_s = t_s
         elif mode == Mode.HOLD and self.mode == Mode.SEARCH:
@@ -604,12 +607,24 @@ class Tracker:
         return out
 
     def _approach(self, own: OwnMotion, target: law.TargetState | None) -> limits.Approach | None:
-        """The limits layer's approach envelope: braked into the band [R, R + R_max]."""
+        """The limits layer's approach envelope, braked into the band [R, R + R_max], for a
+        track that starts (acquired or reacquired) beyond APPROACH_ENTER_S at full speed outside
+        the band, until the vehicle is in it. Not for a car that slips away while tracked: that
+        one is chased (held to the envelope, the predictive law lost a 12 m/s swerve, in view
+        0.58 -> 0.12 on the suite's models)."""
         if target is None:
             return None
         p = self.cfg.law
-        bearing = math.atan2(target.east - own.east, target.north - own.north)
-        away = target.speed * math.cos(target.heading - bearing)
+        dn, de = target.north - own.north, target.east - own.east
+        d = math.hypot(dn, de)
+        if self.approach_fresh:
+            far_m = p.R + p.R_max + limits.APPROACH_ENTER_S * self.cfg.limits.max_speed_m_s
+            self.far_approach, self.approach_fresh = d > far_m, False
+        elif d <= p.R + p.R_max:
+            self.far_approach = False
+        if not self.far_approach:
+            return None
+        away = target.speed * math.cos(target.heading - math.atan2(de, dn))
         return limits.Approach(p.R, p.R + p.R_max, away)
 
     def _engage(self, t_s: float) -> list[Action]:

@@ -72,9 +72,9 @@ def make_law(name: str, cfg: Config) -> Controller:
     return make_controller(name, cfg.law, cfg.limits, cfg.vehicle.autopilot, cfg.predictive, view)
 
 
-@cache
 def tracker_for(autopilot: str) -> Tracker:
-    """A tracker of law_config(autopilot), for the limits' approach envelope it builds."""
+    """A new tracker of law_config(autopilot), for the limits' approach envelope it builds (it
+    keeps whether the vehicle is closing from far: one per flight)."""
     cfg = law_config(autopilot)
     return Tracker(cfg, make_estimator(cfg))
 

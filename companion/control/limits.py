@@ -57,6 +57,10 @@ ZERO = Command(0.0, 0.0, 0.0)
 # and ArduCopter's GUIDED reaches about 2.8 m/s^2 whatever is asked.
 APPROACH_DECEL_SHARE = 0.5
 APPROACH_LAG_S = 0.8  # the velocity loop's lag (PX4 SIH's t63 0.82 s): the distance run before braking bites
+# A track that starts beyond this long at full speed outside the band is approached within the
+# envelope until the vehicle is in it (companion.tracker); near the band the law's own command
+# brakes (held to the envelope there, the paper's law lost a swerving car, in view 0.63 -> 0.09).
+APPROACH_ENTER_S = 1.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -56,6 +56,8 @@ _ACCEPTED = {
 }
 GRAVITY_M_S2 = 9.80665
 VIEW_MARGIN_RAD = math.radians(6.0)  # keep the car this far inside the frame's top and bottom edges
+# Beyond the band by this long at full speed, the view no longer caps the acceleration toward the car.
+VIEW_UNCAPPED_S = 0.5
 _RHO = 0.1
 _PROX = 0.01
 _MIN_LOS_M = 0.1  # below this the line of sight has no direction to linearise along
@@ -200,6 +202,10 @@ class TrackingQp:
         view: CameraView | None = None,
     ) -> None:
         self.loop, self.law_params, self.limit_params, self.pp = loop, law_params, limit_params, pp
+        # Half a second at full speed beyond the band: a car that slips out of it in a swerve stays
+        # in the frame (uncapped from the band's edge, a 12 m/s swerve was in view 0.54 -> 0.11).
+        band_out_m = law_params.R + law_params.R_max
+        self._view_uncapped_from_m = band_out_m + VIEW_UNCAPPED_S * limit_params.max_speed_m_s
         self.view = view
         self.N = pp.nodes
         self.dt_s = pp.horizon_s / pp.nodes
@@ -542,10 +548,10 @@ class TrackingQp:
             q[self._d_cols] = -2.0 * self.dt_s * pp.distance_weight * d_target
             a_lo, a_hi = self.view.forward_accel_range(d_ref[:-1])
             # Never less tilt than keeping up with the car takes: a car the frame cannot hold at
-            # this distance is caught up with, not given up; beyond the band, no cap at all (the
-            # nose-up tilt that keeps a far car in a down-tilted frame is flying away from it).
+            # this distance is caught up with, not given up; well beyond the band, no cap at all
+            # (the nose-up tilt that keeps a far car in a down-tilted frame is flying away from it).
             a_hi = np.maximum(a_hi, hold_tilt[:-1])
-            a_hi[d_ref[:-1] > self.law_params.R + self.law_params.R_max] = math.inf
+            a_hi[d_ref[:-1] > self._view_uncapped_from_m] = math.inf
             # rows alternate: +a - s <= a_hi, then -a - s <= -a_lo
             hi[self._rows_view[0::2]] = a_hi
             hi[self._rows_view[1::2]] = -a_lo
