@@ -75,7 +75,7 @@ class DetectionsConfig:
 class TrackerConfig:
     setpoint_rate_hz: float = 50.0
     coast_s: float = 3.0  # follow the prediction this long without a detection, then SEARCH
-    search_s: float = 20.0  # search the car's reachable set this long after COAST, then HOLD; 0: no SEARCH
+    search_s: float = 0.0  # search the car's reachable set this long after COAST, then HOLD; 0: no SEARCH
     search_climb_m: float = 0.0  # climb this far above vehicle.altitude_m while searching, m
     detection_timeout_s: float = 0.5  # no detection this long: TRACK -> COAST
     link_timeout_s: float = 3.0  # no HEARTBEAT and no state from the autopilot this long (wall): LINK_LOST

@@ -140,13 +140,13 @@ def test_summaries_pool_the_losses_and_keep_search_apart() -> None:
 
 
 def test_without_search_the_tracker_goes_from_coast_to_hold() -> None:
-    spec = RunSpec(str(SUITE / "tunnel-at-speed.toml"), "paper", 5.0, 0)
+    spec = RunSpec(str(SUITE / "tunnel-at-speed.toml"), "paper", 5.0, 0, search=True)
     sc = evaluation.scenario_for(spec)
     on = evaluation.run_config(spec, sc).tracker
-    off = evaluation.run_config(RunSpec(spec.scenario_path, "paper", 5.0, 0, search=False), sc).tracker
-    configured = load_config(None).tracker.search_s  # configs/default.toml's
-    assert configured > 0.0 and on.search_s == configured and off.search_s == 0.0
-    assert dataclasses.replace(off, search_s=configured) == on  # nothing else differs
+    off = evaluation.run_config(RunSpec(spec.scenario_path, "paper", 5.0, 0), sc).tracker
+    assert load_config(None).tracker.search_s == 0.0  # configs/default.toml's: off
+    assert on.search_s == evaluation.SEARCH_ON_S and off.search_s == 0.0
+    assert dataclasses.replace(off, search_s=evaluation.SEARCH_ON_S) == on  # nothing else differs
     specs = evaluation.make_specs([SUITE / "tunnel-at-speed.toml"], ["paper"], 1, [5.0],
                                   searches=evaluation.SEARCHES["both"])  # fmt: skip
     assert [s.search for s in specs] == [False, True]

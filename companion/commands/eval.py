@@ -65,9 +65,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--search",
         choices=tuple(evaluation.SEARCHES),
-        default="on",
-        help="on: the tracker's SEARCH as configured ([tracker] search_s); off: search_s = 0, COAST "
-        "straight to HOLD; both: every run with and without it, side by side (default: on)",
+        help="on: the tracker's SEARCH ([tracker] search_s, or 20 s where the configuration has it "
+        "off); off: search_s = 0, COAST straight to HOLD; both: every run with and without it, side "
+        "by side (default: as the configuration has it, off in configs/default.toml)",
     )
     p.add_argument(
         "--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)"
@@ -152,10 +152,10 @@ def run(args: argparse.Namespace) -> int:
     if "mavlink" in plants and args.source != "estimator":
         raise UsageError("--plant mavlink flies the app, whose target source is its estimator: drop --source")
     config = ""
+    cfg = load_config(args.config)  # a bad file fails here, in one line, before any run starts
     if args.config is not None:
-        load_config(args.config)  # a bad file fails here, in one line, before any run starts
         config = str(args.config.resolve())
-    searches = evaluation.SEARCHES[args.search]
+    searches = evaluation.SEARCHES[args.search or ("on" if cfg.tracker.search_s > 0.0 else "off")]
     specs = evaluation.make_specs(
         files, laws, args.seeds, airframes, args.source, plants, autopilots, config, searches
     )

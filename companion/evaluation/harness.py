@@ -27,8 +27,9 @@ losses per run, the share of them reacquired and the median and worst time to re
 the share of runs that end with the car lost.
 
 SEARCH (the tracker's mode between COAST and HOLD, ``[tracker] search_s``): a spec flies with
-the configuration's search_s (``search`` true, the app as configured) or with search_s = 0,
-straight from COAST to HOLD (``search`` false); ``companion eval --search both`` flies both.
+the configuration's search_s, or SEARCH_ON_S where the configuration has it off (``search``
+true), or with search_s = 0, straight from COAST to HOLD (``search`` false, the default
+configuration's); ``companion eval --search both`` flies both.
 
 Target sources (companion.evaluation.sources): the app's estimator; "estimator-ungated", the
 same with the course always flagged valid (a diagnostic of the tracker's course gate); or
@@ -71,6 +72,7 @@ __all__ = [
     "METRICS",
     "PLANTS",
     "SEARCHES",
+    "SEARCH_ON_S",
     "SOURCES",
     "RunResult",
     "RunSpec",
@@ -88,6 +90,7 @@ DEFAULT_LAWS = ("paper", "ardupilot-follow", "px4-follow", "paper-plus")
 PLANTS = ("models", "mavlink")
 AUTOPILOTS = ("px4", "ardupilot")
 SEARCHES = {"on": (True,), "off": (False,), "both": (True, False)}  # --search: RunSpec.search values
+SEARCH_ON_S = 20.0  # how long a spec with search searches where the configuration has search_s = 0
 MAVLINK_ANSWER_TIMEOUT_S = 2.0  # lockstep: a loaded machine slows the run, it does not change it
 WALL_TIMEOUT_MAX_S = (60.0, 10.0)  # tracker.link_timeout_s, state_timeout_s: their largest values
 SOLVER_BUDGET_MAX_MS = 1000.0  # predictive.solver_budget_ms: its largest value
@@ -130,7 +133,7 @@ class RunSpec:
     plant: str = "models"  # one of PLANTS (module docstring)
     autopilot: str = "px4"  # the plant's flavour, one of AUTOPILOTS
     config: str = ""  # the app's configuration file ("": the defaults, configs/default.toml's)
-    search: bool = True  # SEARCH as configured ([tracker] search_s); False: search_s = 0, COAST -> HOLD
+    search: bool = False  # SEARCH ([tracker] search_s, or SEARCH_ON_S); False: search_s = 0, COAST -> HOLD
 
 
 @dataclass(frozen=True, slots=True)
@@ -223,7 +226,8 @@ def run_config(spec: RunSpec, sc: Scenario) -> Config:
     the models the tracker's clock is plant time and they cannot fire in a run anyway). So is
     the predictive law's solver budget (OSQP's own wall-clock time limit): a loaded host would
     otherwise decide which steps fall back, and the per-step cost is bench_predictive's to show.
-    Without search (spec.search false) the tracker's search_s is 0: COAST goes straight to HOLD."""
+    Without search (spec.search false) the tracker's search_s is 0: COAST goes straight to HOLD;
+    with it, the configured search_s or, where that is 0, SEARCH_ON_S."""
     cfg = load_config(spec.config or None)
     airframe = sc.vehicle.limits
     return replace(
@@ -237,7 +241,7 @@ def run_config(spec: RunSpec, sc: Scenario) -> Config:
             cfg.tracker,
             link_timeout_s=WALL_TIMEOUT_MAX_S[0],
             state_timeout_s=WALL_TIMEOUT_MAX_S[1],
-            search_s=cfg.tracker.search_s if spec.search else 0.0,
+            search_s=(cfg.tracker.search_s or SEARCH_ON_S) if spec.search else 0.0,
         ),
         predictive=replace(cfg.predictive, solver_budget_ms=SOLVER_BUDGET_MAX_MS),
     )
@@ -325,7 +329,7 @@ def make_specs(
     plants: Iterable[str] = ("models",),
     autopilots: Iterable[str] = ("px4",),
     config: str = "",
-    searches: Iterable[bool] = (True,),
+    searches: Iterable[bool] = (False,),
 ) -> list[RunSpec]:
     """Every (scenario, law, airframe, seed, plant, autopilot, search), sorted."""
     paths, laws, airframes, plants, autopilots, searches = (
@@ -407,7 +411,7 @@ class SummaryRow:
     autopilot: str = "px4"
     plant: str = "models"
     feasibility: Feasibility | None = None
-    search: bool = True
+    search: bool = False
     losses: int = 0
     losses_reacquired: int = 0
     reacquire_s: tuple[float, ...] = ()
