@@ -22,7 +22,8 @@ What this module adds around the QP:
   flies (it closes at full speed), until the vehicle is back within FAR_EXIT_S. The QP is
   warm-started from the last plan and stopped at max_iter; that budget converges near its
   reference, but far from the band OSQP needs 200-800 iterations, and the unconverged iterate
-  at 100 drifted away from the car (a real ArduCopter flew backwards from 25 m to 160 m);
+  at 100 drifted away from the car (a real ArduCopter flew backwards from 25 m to 160 m).
+  This is the law's own regime, not a failure: not reported as a fall-back;
 - an opening plan: outside the band by more than OPENING_MARGIN_M, a first setpoint that lets
   the distance grow (its closing speed below the car's own along the line of sight) is not
   flown: the paper's law for that step.
@@ -222,7 +223,8 @@ class PredictiveController:
         return False
 
     def _fall_back(self, own: OwnMotion, tgt: law.TargetState, dt_s: float, why: str) -> ControlOutput:
-        """The paper's law for this step; the plan and the solver's warm start forgotten. Its
+        """The paper's law for this step (why: the reason reported; "" for the far regime, which
+        is not a failure); the plan and the solver's warm start forgotten. Its
         command is not the last setpoint the next plan starts from: unlimited, it can be far
         above what the limits layer sent (15 m/s toward a car 25 m off); the next plan starts
         from the measured velocity instead."""
@@ -250,7 +252,7 @@ class PredictiveController:
             self._u_last = x0[[1, 4]]
         d_now, e2_now = line_of_sight(own, tgt)
         if self._far_from_band(d_now):
-            return self._fall_back(own, tgt, dt_s, f"far from the band (d {d_now:.0f} m)")
+            return self._fall_back(own, tgt, dt_s, "")  # far: the paper's law is this regime
         relative = replace(tgt, north=tgt.north - own.north, east=tgt.east - own.east)
         car = predict_car(relative, target_cov, self.qp.t_nodes_s, self._turn_decay(tgt.yaw_rate, dt_s))
         ref = self._reference(own, x0, dt_s)
