@@ -170,7 +170,6 @@ class Tracker:
         self.prev_cmd: limits.Command | None = None
         self.far_approach = False  # closing from far: the limits' approach envelope applies
         self.approach_fresh = True  # a track (re)started: far_approach decided at its next step
-        self.first_track = True  # the run's first track: the envelope from anywhere outside the band
         self.controller = self._new_controller()
         self.law_can_fall_back = False  # the law reported a fall-back state (ControlOutput.fallback)
         self.mode_before_step = Mode.WAIT_TARGET
@@ -608,20 +607,22 @@ class Tracker:
         return out
 
     def _approach(self, own: OwnMotion, target: law.TargetState | None) -> limits.Approach | None:
-        """The limits layer's approach envelope, braked into the band [R, R + R_max], until the
-        vehicle is in it: for the run's first track from outside the band, and for a track
-        reacquired beyond APPROACH_ENTER_S at full speed outside it. Not for a car that slips away
-        while tracked, nor one reacquired near the band: those are chased (held to the envelope,
-        the predictive law lost a 12 m/s swerve, in view 0.58 -> 0.12 on the suite's models)."""
+        """The limits layer's approach envelope, braked into the band [R, R + R_max], for a
+        track that starts (acquired or reacquired) beyond APPROACH_ENTER_S at full speed outside
+        the band, until the vehicle is in it. Not for a car that slips away while tracked: that
+        one is chased (held to the envelope, the predictive law lost a 12 m/s swerve, in view
+        0.58 -> 0.12 on the suite's models). Nor for a track that starts nearer: the paper's
+        sudden turn, its car 20 m off, braked so went past the paper's |e2| bound (0.256 -> 0.281
+        rad); the cost, a start 15-27 m off at speed on ArduCopter dips to 3.1 m before it is
+        back in the band (bench/bench_far_starts.py)."""
         if target is None:
             return None
         p = self.cfg.law
         dn, de = target.north - own.north, target.east - own.east
         d = math.hypot(dn, de)
         if self.approach_fresh:
-            margin_m = 0.0 if self.first_track else limits.APPROACH_ENTER_S * self.cfg.limits.max_speed_m_s
-            self.far_approach = d > p.R + p.R_max + margin_m
-            self.approach_fresh = self.first_track = False
+            far_m = p.R + p.R_max + limits.APPROACH_ENTER_S * self.cfg.limits.max_speed_m_s
+            self.far_approach, self.approach_fresh = d > far_m, False
         elif d <= p.R + p.R_max:
             self.far_approach = False
         if not self.far_approach:
