@@ -4,10 +4,10 @@ When the car has been out of sight past the coast time, the tracker flies to whe
 the reachable set of a car that drives on at up to its estimated speed v (it may brake, or
 stop under cover) turning up to max(|estimated turn rate|, SEARCH_TURN_RAD_S). The law flies
 against the car driven on (the last estimate rolled forward at v, eq. 4, the turn rate fading
-as the predictive law predicts it, companion.control.car_prediction): on the suite's loss
-scenarios that reacquired 31-35 % of the losses against 14-15 % for the set's middle (half the
-way), which left the vehicle behind a car that kept going (docs/evaluation.md). The set's radius
-about that point
+as the predictive law predicts it, companion.control.car_prediction): the set's middle (half
+the way) left the vehicle behind a car that kept going, and reacquired fewer of the loss
+scenarios' losses. Neither beats HOLD on the suite, so SEARCH is off by default
+(docs/modes-and-failsafes.md, "SEARCH measured"). The set's radius about that point
 
     radius(tau) = sigma_0 + sigma_v tau + v tau + v tau min(omega_max tau / 2, 1)
 
