@@ -168,8 +168,7 @@ class Tracker:
         self.geo_home: detections.Home | None = None  # the same home, as geo detections take it
         self.poses: deque[_Pose] = deque()
         self.prev_cmd: limits.Command | None = None
-        self.far_approach = False  # closing from far: the limits' approach envelope applies
-        self.approach_fresh = True  # a track (re)started: far_approach decided at its next step
+        self.approach = limits.ApproachGate(cfg.law, cfg.limits)
         self.controller = self._new_controller()
         self.law_can_fall_back = False  # the law reported a fall-back state (ControlOutput.fallback)
         self.mode_before_step = Mode.WAIT_TARGET
@@ -463,7 +462,8 @@ class Tracker:
         searched_s = t_s - self.search_start_t_s if self.search_start_t_s is not None else 0.0
         if mode == Mode.TRACK:
             self.search_start_t_s, self.search_done = None, False
-            self.approach_fresh = self.approach_fresh or self.mode != Mode.COAST
+            if self.mode != Mode.COAST:
+                self.approach.restart()
         elif mode == Mode.SEARCH:
             self.search_start_t_s = t_s
         elif mode == Mode.HOLD and self.mode == Mode.SEARCH:
@@ -539,7 +539,7 @@ class Tracker:
             ctl.bearing_body_rad if ctl else 0.0,
             ctl.distance_m if ctl else math.inf,
             lp_,
-            self._approach(own, target),
+            self.approach.envelope(own.north, own.east, target),
         )
         self.prev_cmd, self.prev_yaw = cmd, pose.yaw_rad
         vc = self.cfg.vehicle
@@ -605,30 +605,6 @@ class Tracker:
             self.last_summary_t_s = lp.t_s
             out.append(Notice(self.summary(), 7))  # DEBUG: on the console with -v, never on the GCS
         return out
-
-    def _approach(self, own: OwnMotion, target: law.TargetState | None) -> limits.Approach | None:
-        """The limits layer's approach envelope, braked into the band [R, R + R_max], for a
-        track that starts (acquired or reacquired) beyond APPROACH_ENTER_S at full speed outside
-        the band, until the vehicle is in it. Not for a car that slips away while tracked: that
-        one is chased (held to the envelope, the predictive law lost a 12 m/s swerve, in view
-        0.58 -> 0.12 on the suite's models). Nor for a track that starts nearer: the paper's
-        sudden turn, its car 20 m off, braked so went past the paper's |e2| bound (0.256 -> 0.281
-        rad); the cost, a start 15-27 m off at speed on ArduCopter dips to 3.1 m before it is
-        back in the band (bench/bench_far_starts.py)."""
-        if target is None:
-            return None
-        p = self.cfg.law
-        dn, de = target.north - own.north, target.east - own.east
-        d = math.hypot(dn, de)
-        if self.approach_fresh:
-            far_m = p.R + p.R_max + limits.APPROACH_ENTER_S * self.cfg.limits.max_speed_m_s
-            self.far_approach, self.approach_fresh = d > far_m, False
-        elif d <= p.R + p.R_max:
-            self.far_approach = False
-        if not self.far_approach:
-            return None
-        away = target.speed * math.cos(target.heading - math.atan2(de, dn))
-        return limits.Approach(p.R, p.R + p.R_max, away)
 
     def _engage(self, t_s: float) -> list[Action]:
         """engage = auto: ask for OFFBOARD/GUIDED once the target is tracked and setpoints flow."""

@@ -31,7 +31,6 @@ from companion.config import Config, load_config
 from companion.control import CameraView, law, limits, make_controller
 from companion.control.controller import Controller, OwnMotion
 from companion.evaluation.harness import SOLVER_BUDGET_MAX_MS
-from companion.tracker import Tracker, make_estimator
 from sim_bridge.autopilot import FLAVOURS, Autopilot, SetpointIn
 from sim_bridge.autopilot.base import mavlink
 from sim_bridge.models.vehicle import AirframeLimits, Vehicle, VehicleState
@@ -72,11 +71,11 @@ def make_law(name: str, cfg: Config) -> Controller:
     return make_controller(name, cfg.law, cfg.limits, cfg.vehicle.autopilot, cfg.predictive, view)
 
 
-def tracker_for(autopilot: str) -> Tracker:
-    """A new tracker of law_config(autopilot), for the limits' approach envelope it builds (it
-    keeps whether the vehicle is closing from far: one per flight)."""
+def approach_gate(autopilot: str) -> limits.ApproachGate:
+    """The limits' approach envelope as the tracker builds it (it keeps whether the vehicle is
+    closing from far: one per flight)."""
     cfg = law_config(autopilot)
-    return Tracker(cfg, make_estimator(cfg))
+    return limits.ApproachGate(cfg.law, cfg.limits)
 
 
 def new_autopilot(cfg: Config, state: VehicleState) -> Autopilot:
@@ -328,7 +327,7 @@ def fly(start: Start, law_name: str) -> Flight:
 
     flight = Flight(start, law_name, Judge(Rule.of(start, cfg, edges), edges, command_at), cmds)
     ctl = make_law(law_name, cfg)
-    approach = tracker_for(start.autopilot)._approach  # the envelope as the app builds it, each step
+    gate = approach_gate(start.autopilot)  # the envelope as the app builds it, each step
     ap = new_autopilot(cfg, start.vehicle_state())
     st, lp = ap.vehicle.state, cfg.limits
     prev: limits.Command | None = None
@@ -344,8 +343,9 @@ def fly(start: Start, law_name: str) -> Flight:
         own = OwnMotion(st.north, st.east, st.yaw, st.vn, st.ve)
         out = ctl.step(own, car, DT_S)
         turned = law.wrap_pi(st.yaw - prev_yaw)
+        envelope = gate.envelope(own.north, own.east, car)
         cmd = limits.apply(limits.Command(out.vx, out.vy, out.yaw_rate), prev, DT_S, turned,
-                           out.bearing_body_rad, out.distance_m, lp, approach(own, car))  # fmt: skip
+                           out.bearing_body_rad, out.distance_m, lp, envelope)  # fmt: skip
         prev, prev_yaw = cmd, st.yaw
         c, s = math.cos(st.yaw), math.sin(st.yaw)
         cmds.append((c * cmd.vx - s * cmd.vy, s * cmd.vx + c * cmd.vy))

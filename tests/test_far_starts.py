@@ -26,11 +26,11 @@ from far_starts import (
     DT_S,
     LAWS,
     Start,
+    approach_gate,
     fly,
     law_config,
     make_law,
     top_speed,
-    tracker_for,
 )
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
@@ -123,8 +123,9 @@ def test_one_step_from_far_commands_toward_the_car(
         f"{where}: body command ({out.vx:.2f}, {out.vy:.2f}) m/s, {toward:.2f} m/s toward the car "
         f"(fall-back: {out.fallback!r})"
     )
+    envelope = approach_gate(autopilot).envelope(0.0, 0.0, car_state)
     cmd = limits.apply(limits.Command(out.vx, out.vy, out.yaw_rate), None, DT_S, 0.0, out.bearing_body_rad,
-                       out.distance_m, lp, tracker_for(autopilot)._approach(own, car_state))  # fmt: skip
+                       out.distance_m, lp, envelope)  # fmt: skip
     toward_limited = cmd.vx * math.cos(e2) + cmd.vy * math.sin(e2)
     car_away = v_car * math.cos(course - bearing)
     assert toward_limited > min(0.0, car_away), (

@@ -8,8 +8,15 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from companion.control.law import TargetState
-from companion.control.limits import Command, LimitParams, apply, stationary_target
+from companion.control.law import LawParams, TargetState
+from companion.control.limits import (
+    APPROACH_ENTER_S,
+    ApproachGate,
+    Command,
+    LimitParams,
+    apply,
+    stationary_target,
+)
 
 P = LimitParams()
 FAR = 20.0
@@ -88,3 +95,19 @@ def test_output_is_always_finite_and_inside_every_limit(vx, vy, r, pvx, pvy, yaw
     assert all(math.isfinite(v) for v in (out.vx, out.vy, out.yaw_rate))
     assert math.hypot(out.vx, out.vy) <= P.max_speed_m_s * (1 + 1e-9)
     assert abs(out.yaw_rate) <= P.max_yaw_rate_rad_s * (1 + 1e-9)
+
+
+def test_the_approach_gate_brakes_a_track_that_starts_far_until_it_is_in_the_band() -> None:
+    lp, law_p = LimitParams(), LawParams()  # band [10, 15] m; enter beyond 15 m + 1 s at full speed
+    gate = ApproachGate(law_p, lp)
+    car = TargetState(0.0, 0.0, 0.0, 5.0, 0.0)  # heading north, 5 m/s
+    far_m = law_p.R + law_p.R_max + APPROACH_ENTER_S * lp.max_speed_m_s + 1.0
+    env = gate.envelope(-far_m, 0.0, car)  # the vehicle south of the car: the car drives away
+    assert env is not None and env.stop_m == law_p.R and env.target_away_m_s == pytest.approx(5.0)
+    assert gate.envelope(-20.0, 0.0, car) is not None  # still closing from far
+    assert gate.envelope(-14.0, 0.0, car) is None  # in the band: dropped
+    assert gate.envelope(-far_m, 0.0, car) is None  # a car that slips away while tracked is chased
+    gate.restart()  # reacquired far
+    assert gate.envelope(-far_m, 0.0, car) is not None
+    near = ApproachGate(law_p, lp)
+    assert near.envelope(-20.0, 0.0, car) is None  # a track that starts near the band: the law brakes

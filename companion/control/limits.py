@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from companion.control.law import TargetState
+from companion.control.law import LawParams, TargetState
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,8 +58,7 @@ ZERO = Command(0.0, 0.0, 0.0)
 APPROACH_DECEL_SHARE = 0.5
 APPROACH_LAG_S = 0.8  # the velocity loop's lag (PX4 SIH's t63 0.82 s): the distance run before braking bites
 # A track that starts beyond this long at full speed outside the band is approached within the
-# envelope until the vehicle is in it (companion.tracker); near the band the law's own command
-# brakes (held to the envelope there, the paper's law lost a swerving car, in view 0.63 -> 0.09).
+# envelope until the vehicle is in it (ApproachGate); near the band the law's own command brakes.
 APPROACH_ENTER_S = 1.0
 
 
@@ -74,6 +73,43 @@ class Approach:
     stop_m: float  # brake to this distance, m (the band's inner edge R)
     from_m: float  # apply beyond this distance, m (the band's outer edge R + R_max)
     target_away_m_s: float  # the target's velocity along the line of sight, away from the vehicle
+
+
+class ApproachGate:
+    """When the approach envelope applies: for a track that starts (acquired, or reacquired:
+    `restart`) beyond APPROACH_ENTER_S at full speed outside [R, R + R_max], until the vehicle
+    is in the band. Not for a car that slips away while tracked: that one is chased (held to
+    the envelope, the predictive law lost a 12 m/s swerve, in view 0.58 -> 0.12 on the suite's
+    models). Nor for a track that starts nearer: the paper's sudden turn, its car 20 m off,
+    braked so went past the paper's |e2| bound (0.256 -> 0.281 rad); the cost, a start 15-27 m
+    off at speed on ArduCopter dips to 3.1 m before it is back in the band
+    (bench/bench_far_starts.py)."""
+
+    def __init__(self, law_params: LawParams, p: LimitParams) -> None:
+        self.band_out_m = law_params.R + law_params.R_max
+        self.stop_m = law_params.R
+        self.enter_m = self.band_out_m + APPROACH_ENTER_S * p.max_speed_m_s
+        self.active = False
+        self._fresh = True  # a track (re)started: decided at the next call
+
+    def restart(self) -> None:
+        """A track starts again (reacquired after a loss)."""
+        self._fresh = True
+
+    def envelope(self, north_m: float, east_m: float, target: TargetState | None) -> Approach | None:
+        """The envelope for this step from the vehicle at (north_m, east_m), or None."""
+        if target is None:
+            return None
+        dn, de = target.north - north_m, target.east - east_m
+        d = math.hypot(dn, de)
+        if self._fresh:
+            self.active, self._fresh = d > self.enter_m, False
+        elif d <= self.band_out_m:
+            self.active = False
+        if not self.active:
+            return None
+        away = target.speed * math.cos(target.heading - math.atan2(de, dn))
+        return Approach(self.stop_m, self.band_out_m, away)
 
 
 def stationary_target(target: TargetState, p: LimitParams) -> TargetState:
