@@ -456,6 +456,15 @@ class Tracker:
         """The yaw rate that steers the nose along the search's sweep (the limits layer follows)."""
         return SEARCH_YAW_GAIN_1_S * law.wrap_pi(self._search_bearing(goal, pose, t_s) - pose.yaw_rad)
 
+    def _search_look(
+        self, goal: search.SearchGoal, pose: detections.VehiclePose, t_s: float
+    ) -> law.TargetState:
+        """Where a taken gimbal looks in SEARCH: along the nose's sweep, at the goal's range."""
+        centre = goal.centre
+        d = math.hypot(centre.north - pose.north_m, centre.east - pose.east_m)
+        b = self._search_bearing(goal, pose, t_s)
+        return replace(centre, north=pose.north_m + d * math.cos(b), east=pose.east_m + d * math.sin(b))
+
     def _on_mode(self, mode: Mode, t_s: float) -> list[Action]:
         """The transition to mode (from _target_mode), said, with the search's bookkeeping."""
         tc = self.cfg.tracker
@@ -591,13 +600,7 @@ class Tracker:
                 values += (("fallbacks", float(self.counters.law_fallbacks)),)
             out.append(NamedValues(lp.time_boot_ms, values))
         if self.cfg.tracker.gimbal == "track" and target is not None:
-            look = target
-            if goal is not None:  # the gimbal sweeps with the nose: along its bearing, at the goal's range
-                d = math.hypot(target.north - pose.north_m, target.east - pose.east_m)
-                b = self._search_bearing(goal, pose, lp.t_s)
-                look = replace(
-                    target, north=pose.north_m + d * math.cos(b), east=pose.east_m + d * math.sin(b)
-                )
+            look = target if goal is None else self._search_look(goal, pose, lp.t_s)
             out += self._point_gimbal(lp.t_s, pose, look)
         if self.last_summary_t_s is None:
             self.last_summary_t_s = lp.t_s
