@@ -13,8 +13,9 @@ import statistics
 import time
 from pathlib import Path
 
-from companion.control.law import LawParams, OwnState, TargetState, compute
+from companion.control.law import LawParams, compute
 from companion.control.limits import Command, LimitParams, apply
+from companion.values import OwnState, TargetState
 
 RESULTS = Path(__file__).with_name("results.json")
 BATCH = 2000

@@ -15,8 +15,8 @@ import time
 from pathlib import Path
 
 from companion.control import NAMES, law, make_controller
-from companion.control.controller import OwnMotion
 from companion.evaluation.harness import RunSpec, fly
+from companion.values import OwnMotion, TargetState
 from sim_bridge.scenario import load_scenario
 
 RESULTS = Path(__file__).with_name("results.json")
@@ -34,7 +34,7 @@ def step_us(name: str) -> float:
         for k in range(BATCH):
             t = (r * BATCH + k) * 0.02
             own = OwnMotion(5.0 * t, 0.1, 0.05, 5.0, 0.0)
-            tgt = law.TargetState(5.0 * t + 10.0 * math.cos(t), 10.0 * math.sin(t), 0.3, 5.0, 0.5)
+            tgt = TargetState(5.0 * t + 10.0 * math.cos(t), 10.0 * math.sin(t), 0.3, 5.0, 0.5)
             ctrl.step(own, tgt, 0.02)
         per_call.append((time.perf_counter_ns() - t0) / BATCH / 1000.0)
     return statistics.median(per_call)

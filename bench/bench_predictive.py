@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.control.controller import OwnMotion
 from companion.control.inner_loop import inner_loop_for
-from companion.control.law import LawParams, TargetState
+from companion.control.law import LawParams
 from companion.control.limits import LimitParams
 from companion.control.predictive import CameraView, PredictiveController, PredictiveParams
+from companion.values import OwnMotion, TargetState
 
 RESULTS = Path(__file__).with_name("results.json")
 DT_S = 0.02

@@ -32,7 +32,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.commands.demo import PAPER_CONFIG, calibrated_camera
-from companion.config import CameraConfig
+from companion.values import CameraConfig
 from sim_bridge import Plant, PlantConfig, Scenario, load_scenario
 from sim_bridge.faults import FaultRelay
 from sim_bridge.models.target import Segment

@@ -20,6 +20,7 @@ from companion.control.limits import LimitParams
 from companion.errors import UsageError
 from companion.estimation.estimator import MODELS
 from companion.mavlink import signing
+from companion.values import CameraConfig
 
 AUTOPILOTS = ("auto", "px4", "ardupilot")
 LAWS = NAMES  # companion.control: the paper's law and the baselines
@@ -45,21 +46,6 @@ class VehicleConfig:
 @dataclass(frozen=True, slots=True)
 class EstimatorConfig:
     model: str = "imm"
-
-
-@dataclass(frozen=True, slots=True)
-class CameraConfig:
-    width_px: int = 1280
-    height_px: int = 720
-    hfov_deg: float = 80.0
-    vfov_deg: float = 50.0
-    pan_deg: float = 0.0  # fixed mounting: right of the nose
-    tilt_deg: float = 45.0  # fixed mounting: down from the horizon
-    noise_px: float = 2.0  # 1-sigma pixel noise of the tracker's point
-    attitude_noise_deg: float = 1.0  # 1-sigma error of the camera's pointing
-    latency_s: float = 0.05  # capture-to-message delay of messages with no time field
-    geo_noise_m: float = 1.0  # 1-sigma position error used when h_acc is not given
-    compids: tuple[int, ...] = (100,)  # components allowed to send detections (100 = CAMERA)
 
 
 @dataclass(frozen=True, slots=True)

@@ -42,17 +42,12 @@ from companion.actions import (
 )
 from companion.config import Config
 from companion.control import CameraView, law, limits, make_controller, search
-from companion.control.controller import Controller, ControlOutput, OwnMotion, line_of_sight
+from companion.control.controller import Controller, ControlOutput, line_of_sight
 from companion.estimation import detections, plausibility
 from companion.estimation.confirmation import ConfirmationParams
-from companion.estimation.estimator import (
-    Estimate,
-    EstimatorParams,
-    Measurement,
-    TargetEstimator,
-    TargetSource,
-)
+from companion.estimation.estimator import Estimate, EstimatorParams, TargetEstimator, TargetSource
 from companion.mavlink.flavours import Flavour, flavour_for, flavour_named
+from companion.values import Measurement, OwnMotion, TargetState, VehiclePose
 
 POSE_HISTORY_S = 2.0  # vehicle poses kept to look up the pose at a detection's capture time
 # A reboot shows as vehicle time more than 1 s back, then running on from there. One stale,
@@ -93,7 +88,7 @@ class Geometry:
 _NO_GEOMETRY = Geometry(math.nan, math.nan, math.nan, math.nan, math.nan)
 
 
-def _geometry(own: OwnMotion, target: law.TargetState, R: float) -> Geometry:
+def _geometry(own: OwnMotion, target: TargetState, R: float) -> Geometry:
     d, e2 = line_of_sight(own, target)
     if d <= 0.0:
         return _NO_GEOMETRY
@@ -121,7 +116,7 @@ def make_estimator(cfg: Config) -> TargetEstimator:
 @dataclass(slots=True)
 class _Pose:
     t_s: float
-    pose: detections.VehiclePose
+    pose: VehiclePose
 
 
 @dataclass(slots=True)
@@ -267,7 +262,7 @@ class Tracker:
         self.gimbal = g
         return []
 
-    def _pose_at(self, t_s: float) -> detections.VehiclePose | None:
+    def _pose_at(self, t_s: float) -> VehiclePose | None:
         if not self.poses:
             return None
         return min(self.poses, key=lambda p: abs(p.t_s - t_s)).pose
@@ -289,7 +284,7 @@ class Tracker:
             return []
         cam = self.cfg.camera
         m: Measurement | None = None
-        pose: detections.VehiclePose | None = None
+        pose: VehiclePose | None = None
         if isinstance(det, ev.ImageDetection):
             t_s = self._capture_time()
             pose = self._pose_at(t_s)
@@ -355,7 +350,7 @@ class Tracker:
         self.counters.estimator[result] = self.counters.estimator.get(result, 0) + 1
         return []
 
-    def _max_range_m(self, pose: detections.VehiclePose, image: bool) -> float:
+    def _max_range_m(self, pose: VehiclePose, image: bool) -> float:
         """detections.max_range_m, or for an image detection from the camera model at the height
         flown (at least the configured altitude; a gimbal that moves, ours or one that reports
         its attitude, can look up to plausibility.MIN_DEPRESSION_DEG below the horizon). A geo
@@ -389,7 +384,7 @@ class Tracker:
         att = self.attitude
         if att is None:
             return out  # no heading yet: the law cannot run
-        pose = detections.VehiclePose(
+        pose = VehiclePose(
             lp.north_m, lp.east_m, lp.down_m, att.roll_rad, att.pitch_rad, att.yaw_rad
         )
         self.poses.append(_Pose(lp.t_s, pose))
@@ -435,7 +430,7 @@ class Tracker:
             return Mode.HOLD
         return Mode.SEARCH
 
-    def _search_target(self, t_s: float) -> tuple[law.TargetState, search.SearchGoal]:
+    def _search_target(self, t_s: float) -> tuple[TargetState, search.SearchGoal]:
         """SEARCH: the car driven on, flown against as the car (companion.control.search)."""
         seen = self.last_seen
         assert seen is not None and self.search_start_t_s is not None
@@ -443,7 +438,7 @@ class Tracker:
         goal = search.search_goal(last, seen.cov, t_s - seen.t_s)
         return goal.centre, goal
 
-    def _search_bearing(self, goal: search.SearchGoal, pose: detections.VehiclePose, t_s: float) -> float:
+    def _search_bearing(self, goal: search.SearchGoal, pose: VehiclePose, t_s: float) -> float:
         """Where the search's sweep points now (NED bearing, rad)."""
         assert self.search_start_t_s is not None
         cam, lp = self.cfg.camera, self.cfg.limits
@@ -452,13 +447,13 @@ class Tracker:
             t_s - self.search_start_t_s,
         )  # fmt: skip
 
-    def _search_yaw_rate(self, goal: search.SearchGoal, pose: detections.VehiclePose, t_s: float) -> float:
+    def _search_yaw_rate(self, goal: search.SearchGoal, pose: VehiclePose, t_s: float) -> float:
         """The yaw rate that steers the nose along the search's sweep (the limits layer follows)."""
         return SEARCH_YAW_GAIN_1_S * law.wrap_pi(self._search_bearing(goal, pose, t_s) - pose.yaw_rad)
 
     def _search_look(
-        self, goal: search.SearchGoal, pose: detections.VehiclePose, t_s: float
-    ) -> law.TargetState:
+        self, goal: search.SearchGoal, pose: VehiclePose, t_s: float
+    ) -> TargetState:
         """Where a taken gimbal looks in SEARCH: along the nose's sweep, at the goal's range."""
         centre = goal.centre
         d = math.hypot(centre.north - pose.north_m, centre.east - pose.east_m)
@@ -492,7 +487,7 @@ class Tracker:
         return self._to(mode, why)
 
     def _step(
-        self, lp: ev.LocalPosition, pose: detections.VehiclePose, dt_s: float, wall_s: float
+        self, lp: ev.LocalPosition, pose: VehiclePose, dt_s: float, wall_s: float
     ) -> list[Action]:
         out: list[Action] = []
         self.counters.control_steps += 1
@@ -626,7 +621,7 @@ class Tracker:
         return [RequestMode("offboard"), Notice(f"requesting {self.flavour.offboard_name}")]
 
     def _point_gimbal(
-        self, t_s: float, pose: detections.VehiclePose, target: law.TargetState
+        self, t_s: float, pose: VehiclePose, target: TargetState
     ) -> list[Action]:
         out: list[Action] = []
         if not self.gimbal_taken:

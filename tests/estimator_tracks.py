@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from companion.config import CameraConfig
 from companion.estimation import detections as app_detections
-from companion.estimation.estimator import EstimatorParams, Measurement, TargetEstimator
+from companion.estimation.estimator import EstimatorParams, TargetEstimator
+from companion.values import CameraConfig, Measurement, VehiclePose
 from sim_bridge.models.camera import project
 from sim_bridge.models.gimbal import GimbalPose
 from sim_bridge.models.target import Segment, TargetModel, TargetTruth, sample_track
@@ -262,7 +262,7 @@ def image_detections(
         u, w = px[0] + noise_px[0] / cam.width_px, px[1] + noise_px[1] / cam.height_px
         if not (0.0 <= u <= 1.0 and 0.0 <= w <= 1.0):
             continue
-        pose = app_detections.VehiclePose(v.north, v.east, v.down, v.roll + att_err[0],
+        pose = VehiclePose(v.north, v.east, v.down, v.roll + att_err[0],
                                           v.pitch + att_err[1], v.yaw + att_err[2])  # fmt: skip
         r = app_detections.camera_to_ned_fixed(pose, app_cam)
         m = app_detections.image_point_to_measurement(s.t_s, u, w, r, pose, app_cam)

@@ -29,8 +29,9 @@ from functools import cache
 
 from companion.config import Config, load_config
 from companion.control import CameraView, law, limits, make_controller
-from companion.control.controller import Controller, OwnMotion
+from companion.control.controller import Controller
 from companion.evaluation.harness import SOLVER_BUDGET_MAX_MS
+from companion.values import OwnMotion, TargetState
 from sim_bridge.autopilot import FLAVOURS, Autopilot, SetpointIn
 from sim_bridge.autopilot.base import mavlink
 from sim_bridge.models.vehicle import AirframeLimits, Vehicle, VehicleState
@@ -146,10 +147,10 @@ class Start:
     speed_m_s: float = 0.0  # the vehicle's; 0: hovering
     course_rad: float = 0.0
 
-    def car_at(self, t_s: float) -> law.TargetState:
+    def car_at(self, t_s: float) -> TargetState:
         c, s = math.cos(self.car_course_rad), math.sin(self.car_course_rad)
         v = self.car_speed_m_s
-        return law.TargetState(
+        return TargetState(
             self.d0_m * math.cos(self.bearing_rad) + v * c * t_s,
             self.d0_m * math.sin(self.bearing_rad) + v * s * t_s,
             self.car_course_rad,

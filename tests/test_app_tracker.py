@@ -13,8 +13,9 @@ import pytest
 from companion import events as ev
 from companion.actions import Notice, RequestMode, Setpoint
 from companion.config import Config
-from companion.estimation.estimator import EstimatorParams, Measurement, TargetEstimator
+from companion.estimation.estimator import EstimatorParams, TargetEstimator
 from companion.tracker import Mode, Tracker
+from companion.values import Measurement
 
 PX4_HOLD = 0x03040000  # AUTO.LOITER
 PX4_OFFBOARD = 0x00060000

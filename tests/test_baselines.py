@@ -11,8 +11,9 @@ from companion.control import NAMES, law, limits, make_controller
 from companion.control import ardupilot_follow as ap
 from companion.control import paper_plus as pp
 from companion.control import px4_follow as px4
-from companion.control.controller import Controller, OwnMotion, PaperController
+from companion.control.controller import Controller, PaperController
 from companion.control.tracking_qp import PredictiveParams
+from companion.values import OwnMotion, TargetState
 from sim_bridge.models.ideal_multirotor import FirstOrderVelocityLoop
 from sim_bridge.models.target import Segment, TargetModel
 from sim_bridge.models.vehicle import AirframeLimits, Vehicle, VehicleState
@@ -32,7 +33,7 @@ def fly_truth(
         v, t = vehicle.state, target.state
         out = ctrl.step(
             OwnMotion(v.north, v.east, v.yaw, v.vn, v.ve),
-            law.TargetState(t.north, t.east, t.heading, t.speed, t.yaw_rate),
+            TargetState(t.north, t.east, t.heading, t.speed, t.yaw_rate),
             DT,
         )
         cmd = limits.apply(
@@ -64,7 +65,7 @@ def test_registry_builds_every_name_and_refuses_others() -> None:
 
 def test_paper_controller_is_the_law_itself() -> None:
     own = OwnMotion(1.0, -2.0, 0.3, 4.0, 1.0)
-    tgt = law.TargetState(15.0, 5.0, 0.5, 6.0, 0.2)
+    tgt = TargetState(15.0, 5.0, 0.5, 6.0, 0.2)
     out = PaperController(law.LawParams()).step(own, tgt, DT)
     ref = law.compute(own.pose, tgt, law.LawParams())
     assert (out.vx, out.vy, out.yaw_rate, out.distance_m, out.bearing_body_rad) == (
@@ -80,9 +81,9 @@ def test_paper_controller_is_the_law_itself() -> None:
 def test_every_law_refuses_non_finite_input(name: str) -> None:
     ctrl = make_controller(name, law.LawParams())
     with pytest.raises(ValueError):
-        ctrl.step(OwnMotion(0.0, 0.0, 0.0), law.TargetState(10.0, math.nan, 0.0, 5.0, 0.0), DT)
+        ctrl.step(OwnMotion(0.0, 0.0, 0.0), TargetState(10.0, math.nan, 0.0, 5.0, 0.0), DT)
     with pytest.raises(ValueError):
-        ctrl.step(OwnMotion(0.0, 0.0, 0.0), law.TargetState(10.0, 0.0, 0.0, 5.0, 0.0), 0.0)
+        ctrl.step(OwnMotion(0.0, 0.0, 0.0), TargetState(10.0, 0.0, 0.0, 5.0, 0.0), 0.0)
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -92,9 +93,9 @@ def test_reset_returns_a_law_to_its_just_built_behaviour(name: str) -> None:
     unhurried = PredictiveParams(solver_budget_ms=1000.0)
     used, fresh = (make_controller(name, law.LawParams(), predictive=unhurried) for _ in range(2))
     for k in range(50):
-        used.step(OwnMotion(0.1 * k, 0.0, 0.0, 2.0, 0.0), law.TargetState(12.0 + k, 3.0, 0.4, 6.0, 0.3), DT)
+        used.step(OwnMotion(0.1 * k, 0.0, 0.0, 2.0, 0.0), TargetState(12.0 + k, 3.0, 0.4, 6.0, 0.3), DT)
     used.reset()
-    own, tgt = OwnMotion(0.0, 0.0, 0.1, 1.0, 0.0), law.TargetState(10.0, 1.0, 0.0, 5.0, 0.0)
+    own, tgt = OwnMotion(0.0, 0.0, 0.1, 1.0, 0.0), TargetState(10.0, 1.0, 0.0, 5.0, 0.0)
     for _ in range(5):
         assert used.step(own, tgt, DT) == fresh.step(own, tgt, DT)
 
@@ -186,7 +187,7 @@ def test_px4_max_speed_from_distance_stops_in_time() -> None:
 
 def test_paper_plus_is_the_paper_law_on_a_straight_road() -> None:
     plus, paper = make_controller("paper-plus", law.LawParams()), make_controller("paper", law.LawParams())
-    own, tgt = OwnMotion(0.0, 0.0, 0.2, 3.0, 1.0), law.TargetState(9.0, 4.0, 0.3, 7.0, 0.0)
+    own, tgt = OwnMotion(0.0, 0.0, 0.2, 3.0, 1.0), TargetState(9.0, 4.0, 0.3, 7.0, 0.0)
     for _ in range(20):
         a, b = plus.step(own, tgt, DT), paper.step(own, tgt, DT)
         assert (a.vx, a.vy, a.yaw_rate) == (b.vx, b.vy, b.yaw_rate)
@@ -206,7 +207,7 @@ def test_relieved_distance_is_the_widest_flyable_circle_for_turns_tighter_than_R
 
 def test_paper_plus_lowers_its_distance_demand_at_a_bounded_rate() -> None:
     ctrl = pp.PaperPlus(law.LawParams(), limits.LimitParams(max_accel_m_s2=2.0))
-    own, tight = OwnMotion(0.0, 0.0, 0.0), law.TargetState(10.0, 0.0, math.pi / 2, 5.0, math.radians(60.0))
+    own, tight = OwnMotion(0.0, 0.0, 0.0), TargetState(10.0, 0.0, math.pi / 2, 5.0, math.radians(60.0))
     values = [ctrl.step(own, tight, DT).diagnostics["R_eff"] for _ in range(200)]
     steps = [a - b for a, b in itertools.pairwise(values)]
     assert max(steps) <= pp.PaperPlusParams().R_rate_m_s * DT + 1e-12

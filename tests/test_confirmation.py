@@ -17,7 +17,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from companion.estimation.confirmation import Confirmation, ConfirmationParams
-from companion.estimation.estimator import EstimatorParams, Measurement, TargetEstimator
+from companion.estimation.estimator import EstimatorParams, TargetEstimator
+from companion.values import Measurement
 
 COV = np.eye(2) * POS_SIGMA_M**2
 P = ConfirmationParams()

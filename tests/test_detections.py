@@ -8,8 +8,8 @@ import numpy as np
 import pymap3d
 import pytest
 
-from companion.config import CameraConfig
 from companion.estimation import detections as det
+from companion.values import CameraConfig
 from sim_bridge.models.camera import project
 from sim_bridge.models.gimbal import GimbalPose, camera_to_ned, quaternion
 from sim_bridge.models.vehicle import VehicleState

@@ -11,13 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from companion.estimation.confirmation import ConfirmationParams
-from companion.estimation.estimator import (
-    MODELS,
-    RESULTS,
-    EstimatorParams,
-    Measurement,
-    TargetEstimator,
-)
+from companion.estimation.estimator import MODELS, RESULTS, EstimatorParams, TargetEstimator
+from companion.values import Measurement
 from sim_bridge.models.target import Segment, TargetModel, sample_track
 
 COV = np.eye(2) * POS_SIGMA_M**2

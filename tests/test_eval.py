@@ -14,12 +14,12 @@ import pytest
 
 from companion.commands import cli
 from companion.config import load_config
-from companion.estimation.estimator import Measurement
 from companion.evaluation import harness as evaluation
 from companion.evaluation.harness import RunSpec
 from companion.evaluation.model_plant import ModelPlant
 from companion.evaluation.sources import OracleEstimator, UngatedEstimator
 from companion.tracker import make_estimator
+from companion.values import Measurement
 from sim_bridge.autopilot.timing import PX4_SIH
 from sim_bridge.models.target import TargetTruth
 from sim_bridge.report import Sample

@@ -19,8 +19,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from companion.config import load_config
-from companion.control import CameraView, law, make_controller
-from companion.control.controller import OwnMotion
+from companion.control import CameraView, make_controller
+from companion.values import OwnMotion, TargetState
 
 ROOT = Path(__file__).resolve().parents[1]
 RECORDING = ROOT / "tests" / "data" / "arducopter-4.7dev-predictive-flies-away.controller.csv"
@@ -45,7 +45,7 @@ def test_the_recorded_fly_away_closes_on_the_car_now() -> None:
         vn = (float(row["north"]) - float(prev["north"])) / dt_s
         ve = (float(row["east"]) - float(prev["east"])) / dt_s
         own = OwnMotion(float(row["north"]), float(row["east"]), float(row["yaw"]), vn, ve)
-        car = law.TargetState(*(float(row[k]) for k in TARGET_FIELDS))
+        car = TargetState(*(float(row[k]) for k in TARGET_FIELDS))
         out = ctl.step(own, car, dt_s)
         if out.distance_m <= band_out_m + 2.0:
             continue

@@ -36,7 +36,7 @@ from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
 from companion.control import law, limits
-from companion.control.controller import OwnMotion
+from companion.values import OwnMotion, TargetState
 
 ANGLES = st.floats(-math.pi, math.pi)
 
@@ -113,7 +113,7 @@ def test_one_step_from_far_commands_toward_the_car(
     far_m = p.R + p.R_max + 2.0 * lp.max_speed_m_s
     d = far_m + far * (D0_MAX_M - far_m)
     v_car = car * top_speed(autopilot)
-    car_state = law.TargetState(d * math.cos(bearing), d * math.sin(bearing), course, v_car, 0.0)
+    car_state = TargetState(d * math.cos(bearing), d * math.sin(bearing), course, v_car, 0.0)
     own = OwnMotion(0.0, 0.0, yaw)
     out = make_law(name, cfg).step(own, car_state, DT_S)
     e2 = law.wrap_pi(bearing - yaw)

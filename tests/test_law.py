@@ -8,17 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.control.law import (
-    LawOutput,
-    LawParams,
-    OwnState,
-    TargetState,
-    compute,
-    f1,
-    f2,
-    g_turn,
-    wrap_pi,
-)
+from companion.control.law import LawOutput, LawParams, compute, f1, f2, g_turn, wrap_pi
+from companion.values import OwnState, TargetState
 
 P = LawParams()
 

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from companion.control.law import LawParams, TargetState
+from companion.control.law import LawParams
 from companion.control.limits import (
     APPROACH_ENTER_S,
     ApproachGate,
@@ -17,6 +17,7 @@ from companion.control.limits import (
     apply,
     stationary_target,
 )
+from companion.values import TargetState
 
 P = LimitParams()
 FAR = 20.0

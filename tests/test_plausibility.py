@@ -12,10 +12,11 @@ import pymap3d
 import pytest
 
 from companion import events as ev
-from companion.config import CameraConfig, Config
+from companion.config import Config
 from companion.estimation import plausibility
-from companion.estimation.estimator import EstimatorParams, Measurement, TargetEstimator
+from companion.estimation.estimator import EstimatorParams, TargetEstimator
 from companion.tracker import Tracker
+from companion.values import CameraConfig, Measurement
 
 COV = np.eye(2) * 0.25
 

@@ -12,9 +12,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from companion.control import law, limits
-from companion.control.controller import OwnMotion, PaperController
+from companion.control.controller import PaperController
 from companion.control.inner_loop import inner_loop_for
 from companion.control.predictive import FAR_ENTER_S, CameraView, PredictiveController, PredictiveParams
+from companion.values import OwnMotion, TargetState
 
 DT_S = 0.02
 LAW = law.LawParams()
@@ -62,7 +63,7 @@ def test_plan_respects_every_limit_at_random_states(
 ) -> None:
     ctl = controller(autopilot)
     own = OwnMotion(0.0, 0.0, yaw, v_n, v_e)
-    car = law.TargetState(d * math.cos(bearing), d * math.sin(bearing), heading, speed, yaw_rate)
+    car = TargetState(d * math.cos(bearing), d * math.sin(bearing), heading, speed, yaw_rate)
     lp = LIMITS
     r_prev = 0.0
     for _ in range(3):  # the first step and two against its command
@@ -96,7 +97,7 @@ def test_stopped_car_is_held_at_R_nose_on(autopilot: str) -> None:
     xn, xe, xy = np.zeros(3), np.zeros(3), np.zeros(2)
     if autopilot == "ardupilot":
         xn[2] = xe[2] = 0.0  # shaped target velocity at rest
-    car = law.TargetState(8.0, -14.0, 0.0, 0.0, 0.0)
+    car = TargetState(8.0, -14.0, 0.0, 0.0, 0.0)
     for _ in range(int(25.0 / DT_S)):
         own = OwnMotion(xn[0], xe[0], xy[0], xn[1], xe[1])
         out = ctl.step(own, car, DT_S)
@@ -115,7 +116,7 @@ def test_solver_giving_up_gives_the_papers_command_and_says_why() -> None:
     ctl = controller("px4", solver_budget_ms=1e-6, max_iter=10000)
     paper = PaperController(LAW, LIMITS)
     own = OwnMotion(0.0, 0.0, 0.3, 2.0, 1.0)
-    car = law.TargetState(12.0, 3.0, 0.2, 6.0, 0.3)
+    car = TargetState(12.0, 3.0, 0.2, 6.0, 0.3)
     out = ctl.step(own, car, DT_S)
     ref = paper.step(own, car, DT_S)
     assert out.fallback.startswith("solver late")
@@ -129,7 +130,7 @@ def test_same_state_gives_the_same_setpoints() -> None:
         out = []
         for k in range(50):
             own = OwnMotion(0.1 * k, 0.02 * k, 0.01 * k, 5.0, 1.0)
-            car = law.TargetState(12.0 + 0.15 * k, 2.0, 0.1, 7.5, 0.4)
+            car = TargetState(12.0 + 0.15 * k, 2.0, 0.1, 7.5, 0.4)
             o = ctl.step(own, car, DT_S)
             out.append((o.vx, o.vy, o.yaw_rate))
         return out
@@ -140,7 +141,7 @@ def test_same_state_gives_the_same_setpoints() -> None:
 def test_non_finite_covariance_is_refused() -> None:
     ctl = controller("px4")
     with pytest.raises(ValueError, match="non-finite"):
-        ctl.step(OwnMotion(0.0, 0.0, 0.0), law.TargetState(10.0, 0.0, 0.0, 5.0, 0.0), DT_S,
+        ctl.step(OwnMotion(0.0, 0.0, 0.0), TargetState(10.0, 0.0, 0.0, 5.0, 0.0), DT_S,
                  np.full((5, 5), math.nan))  # fmt: skip
 
 
@@ -148,7 +149,7 @@ def test_fixed_camera_band_slides_below_R_when_drag_pitches_the_nose_down() -> N
     """ArduCopter leans 23 deg into its drag at 8 m/s (recorded): a 45 deg camera then sees a car
     behind which it sits at R near its frame's top edge, so the band moves closer; PX4 (9 deg)
     keeps R."""
-    car_fast = law.TargetState(10.0, 0.0, 0.0, 8.0, 0.0)
+    car_fast = TargetState(10.0, 0.0, 0.0, 8.0, 0.0)
     ends = {}
     for autopilot in ("px4", "ardupilot"):
         ctl = controller(autopilot)

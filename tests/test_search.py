@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from companion.control import search
-from companion.control.law import TargetState
+from companion.values import TargetState
 
 CAR = TargetState(north=0.0, east=0.0, heading=0.0, speed=10.0, yaw_rate=0.0)
 HFOV = math.radians(80.0)

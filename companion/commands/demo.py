@@ -30,8 +30,9 @@ from typing import Any
 from companion.app import App, Bringup
 from companion.commands import plot as cmd_plot
 from companion.commands.run import add_common, make_app, setup_logging
-from companion.config import CameraConfig, Config, load_config
+from companion.config import Config, load_config
 from companion.errors import UsageError
+from companion.values import CameraConfig
 from sim_bridge import Plant, PlantConfig
 from sim_bridge.scenario import Scenario, find_scenario, load_scenario
 

@@ -40,14 +40,8 @@ import math
 from dataclasses import dataclass
 
 from companion.control import law
-from companion.control.controller import (
-    ControlOutput,
-    Covariance,
-    OwnMotion,
-    check_finite,
-    line_of_sight,
-    ned_to_body,
-)
+from companion.control.controller import ControlOutput, Covariance, check_finite, line_of_sight, ned_to_body
+from companion.values import OwnMotion, TargetState
 
 Vec = tuple[float, float]
 
@@ -263,7 +257,7 @@ class ArduPilotFollow:
         ve = _length((self._est_vel[0] - vel[0], self._est_vel[1] - vel[1]))
         return pe > pos_thresh or ve > vel_thresh
 
-    def _update_estimate(self, target: law.TargetState, dt: float) -> None:
+    def _update_estimate(self, target: TargetState, dt: float) -> None:
         """AP_Follow::update_estimates(): shape the estimate towards the lead's report."""
         p = self.p
         c, s = math.cos(target.heading), math.sin(target.heading)
@@ -308,7 +302,7 @@ class ArduPilotFollow:
         return (self._est_pos[0] + r[0], self._est_pos[1] + r[1]), vel, acc
 
     def step(
-        self, own: OwnMotion, target: law.TargetState, dt_s: float, target_cov: Covariance = None
+        self, own: OwnMotion, target: TargetState, dt_s: float, target_cov: Covariance = None
     ) -> ControlOutput:
         check_finite(own, target, dt_s)
         p = self.p

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.control.law import TargetState
+from companion.values import TargetState
 
 __all__ = ["CarPrediction", "predict_car"]
 

@@ -11,7 +11,7 @@ Every tracking law the app can fly (the paper's, the autopilot-style baselines i
 
 - ``own`` is an ``OwnMotion``: the vehicle's NED position (m), yaw (rad) and NED horizontal
   velocity (m/s); the baselines need the velocity, the paper law does not.
-- ``target`` is a ``companion.control.law.TargetState``: the estimator's output.
+- ``target`` is a ``companion.control.TargetState``: the estimator's output.
 - ``dt_s`` is the time since the previous step (s, > 0); the baselines integrate their
   shaping state with it, the paper law ignores it.
 - ``target_cov`` (optional) is the estimator's covariance (``Estimate.cov``); only the
@@ -35,6 +35,7 @@ from typing import Protocol
 import numpy as np
 
 from companion.control import law, limits
+from companion.values import OwnMotion, TargetState
 
 # The estimator's 5x5 covariance over (north, east, heading, speed, yaw_rate) (Estimate.cov), or None.
 Covariance = np.ndarray | None
@@ -43,27 +44,11 @@ __all__ = [
     "ControlOutput",
     "Controller",
     "Covariance",
-    "OwnMotion",
     "PaperController",
     "check_finite",
     "line_of_sight",
     "ned_to_body",
 ]
-
-
-@dataclass(frozen=True, slots=True)
-class OwnMotion:
-    """The vehicle's horizontal state: NED north/east (m), yaw (rad), NED velocity vn/ve (m/s)."""
-
-    north: float
-    east: float
-    yaw: float
-    vn: float = 0.0
-    ve: float = 0.0
-
-    @property
-    def pose(self) -> law.OwnState:
-        return law.OwnState(self.north, self.east, self.yaw)
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,14 +79,14 @@ class Controller(Protocol):
         ...
 
     def step(
-        self, own: OwnMotion, target: law.TargetState, dt_s: float, target_cov: Covariance = None
+        self, own: OwnMotion, target: TargetState, dt_s: float, target_cov: Covariance = None
     ) -> ControlOutput:
         """One control step; raises ValueError on non-finite input. target_cov: the estimate's
         uncertainty (only the predictive law reads it; the others take the estimate as certain)."""
         ...
 
 
-def line_of_sight(own: OwnMotion, target: law.TargetState) -> tuple[float, float]:
+def line_of_sight(own: OwnMotion, target: TargetState) -> tuple[float, float]:
     """Horizontal distance d (m, eq. 1) and body bearing e2 (rad, eq. 5) to the target."""
     dn = target.north - own.north
     de = target.east - own.east
@@ -114,7 +99,7 @@ def ned_to_body(vn: float, ve: float, yaw_rad: float) -> tuple[float, float]:
     return c * vn + s * ve, -s * vn + c * ve
 
 
-def check_finite(own: OwnMotion, target: law.TargetState, dt_s: float) -> None:
+def check_finite(own: OwnMotion, target: TargetState, dt_s: float) -> None:
     """ValueError if any input is not finite or dt_s <= 0: bad data never reaches a law."""
     values = (own.north, own.east, own.yaw, own.vn, own.ve, dt_s)
     values += (target.north, target.east, target.heading, target.speed, target.yaw_rate)
@@ -140,7 +125,7 @@ class PaperController:
         """Nothing to forget: the law is memoryless."""
 
     def step(
-        self, own: OwnMotion, target: law.TargetState, dt_s: float, target_cov: Covariance = None
+        self, own: OwnMotion, target: TargetState, dt_s: float, target_cov: Covariance = None
     ) -> ControlOutput:
         check_finite(own, target, dt_s)
         out = law.compute(own.pose, limits.stationary_target(target, self.limit_params), self.params)

@@ -13,11 +13,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from companion.values import OwnState, TargetState
+
 __all__ = [
     "LawOutput",
     "LawParams",
-    "OwnState",
-    "TargetState",
     "compute",
     "f1",
     "f2",
@@ -51,26 +51,6 @@ class LawParams:
             value = getattr(self, name)
             if not math.isfinite(value) or value <= 0.0:
                 raise ValueError(f"LawParams.{name} must be finite and > 0, got {value!r}")
-
-
-@dataclass(frozen=True, slots=True)
-class OwnState:
-    """The vehicle's horizontal pose: NED north/east in m, yaw in rad."""
-
-    north: float
-    east: float
-    yaw: float
-
-
-@dataclass(frozen=True, slots=True)
-class TargetState:
-    """The target as the law needs it (eq. 4): NED position m, course rad, speed m/s, turn rate rad/s."""
-
-    north: float
-    east: float
-    heading: float
-    speed: float
-    yaw_rate: float
 
 
 @dataclass(frozen=True, slots=True)

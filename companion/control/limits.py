@@ -17,7 +17,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from companion.control.law import LawParams, TargetState
+from companion.control.law import LawParams
+from companion.values import TargetState
 
 
 @dataclass(frozen=True, slots=True)

@@ -24,7 +24,8 @@ import math
 from dataclasses import dataclass, replace
 
 from companion.control import law, limits
-from companion.control.controller import ControlOutput, Covariance, OwnMotion, check_finite
+from companion.control.controller import ControlOutput, Covariance, check_finite
+from companion.values import OwnMotion, TargetState
 
 
 @dataclass(frozen=True, slots=True)
@@ -77,7 +78,7 @@ class PaperPlus:
         self._R_eff = self.params.R
 
     def step(
-        self, own: OwnMotion, target: law.TargetState, dt_s: float, target_cov: Covariance = None
+        self, own: OwnMotion, target: TargetState, dt_s: float, target_cov: Covariance = None
     ) -> ControlOutput:
         check_finite(own, target, dt_s)
         p, lp = self.params, self.limit_params

@@ -42,15 +42,10 @@ from scipy.linalg import solve_discrete_are
 
 from companion.control import law, limits
 from companion.control.car_prediction import predict_car
-from companion.control.controller import (
-    ControlOutput,
-    OwnMotion,
-    PaperController,
-    check_finite,
-    line_of_sight,
-)
+from companion.control.controller import ControlOutput, PaperController, check_finite, line_of_sight
 from companion.control.inner_loop import InnerLoop, inner_loop_for
 from companion.control.tracking_qp import INPUTS, CameraView, Plan, PredictiveParams, Reference, TrackingQp
+from companion.values import OwnMotion, TargetState
 
 __all__ = ["CameraView", "PredictiveController", "PredictiveParams"]
 
@@ -201,7 +196,7 @@ class PredictiveController:
         self._far = outside_m > (FAR_EXIT_S if self._far else FAR_ENTER_S) * full_speed
         return self._far
 
-    def _opens_distance(self, own: OwnMotion, tgt: law.TargetState, plan: Plan, u_last: np.ndarray) -> bool:
+    def _opens_distance(self, own: OwnMotion, tgt: TargetState, plan: Plan, u_last: np.ndarray) -> bool:
         """Outside the band by more than OPENING_MARGIN_M, the plan's first setpoint lets the
         distance to the band grow (it closes slower than the car moves off; inside R: moves in
         faster than the car comes on) and turns the last setpoint further that way. A plan that
@@ -222,7 +217,7 @@ class PredictiveController:
             return closing > max(car_away + OPENING_TOLERANCE_M_S, closing_last)
         return False
 
-    def _fall_back(self, own: OwnMotion, tgt: law.TargetState, dt_s: float, why: str) -> ControlOutput:
+    def _fall_back(self, own: OwnMotion, tgt: TargetState, dt_s: float, why: str) -> ControlOutput:
         """The paper's law for this step (why: the reason reported; "" for the far regime, which
         is not a failure); the plan and the solver's warm start forgotten. Its
         command is not the last setpoint the next plan starts from: unlimited, it can be far
@@ -239,7 +234,7 @@ class PredictiveController:
     # ---- one step ----------------------------------------------------------------------
 
     def step(
-        self, own: OwnMotion, target: law.TargetState, dt_s: float, target_cov: np.ndarray | None = None
+        self, own: OwnMotion, target: TargetState, dt_s: float, target_cov: np.ndarray | None = None
     ) -> ControlOutput:
         """One control step; target_cov the estimator's 5x5 (north, east, heading, speed,
         yaw_rate) covariance or None. Raises ValueError on non-finite input."""

@@ -40,14 +40,8 @@ import math
 from dataclasses import dataclass
 
 from companion.control import law
-from companion.control.controller import (
-    ControlOutput,
-    Covariance,
-    OwnMotion,
-    check_finite,
-    line_of_sight,
-    ned_to_body,
-)
+from companion.control.controller import ControlOutput, Covariance, check_finite, line_of_sight, ned_to_body
+from companion.values import OwnMotion, TargetState
 
 Vec = tuple[float, float]
 
@@ -255,7 +249,7 @@ class Px4Follow:
         return traj.x
 
     def step(
-        self, own: OwnMotion, target: law.TargetState, dt_s: float, target_cov: Covariance = None
+        self, own: OwnMotion, target: TargetState, dt_s: float, target_cov: Covariance = None
     ) -> ControlOutput:
         check_finite(own, target, dt_s)
         p = self.p

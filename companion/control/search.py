@@ -27,7 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.control.car_prediction import predict_car
-from companion.control.law import TargetState, wrap_pi
+from companion.control.law import wrap_pi
+from companion.values import TargetState
 
 __all__ = ["SEARCH_TURN_RAD_S", "SWEEP_MAX_RAD", "SearchGoal", "search_goal", "sweep_bearing"]
 

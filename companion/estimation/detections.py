@@ -1,6 +1,6 @@
 """Detections to measurements: camera pixels and geodetic fixes to local NED positions. Pure.
 
-Three sources, one output (companion.estimation.estimator.Measurement, NED metres, vehicle time):
+Three sources, one output (companion.estimation.Measurement, NED metres, vehicle time):
 
 - CAMERA_TRACKING_IMAGE_STATUS: the tracked point's pixel ray, rotated into NED by the
   gimbal attitude (GIMBAL_DEVICE_ATTITUDE_STATUS) or by the fixed mounting and the vehicle
@@ -28,8 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymap3d
 
-from companion.config import CameraConfig
-from companion.estimation.estimator import Measurement
+from companion.values import CameraConfig, Measurement, VehiclePose
 
 MAX_RANGE_M = 500.0  # a ray meeting the ground farther than this is too flat to use
 MIN_RAY_DOWN = 0.02  # the ray's down component (unit vector) below which it misses the ground
@@ -51,18 +50,6 @@ class Home:
     north_m: float = 0.0  # home's position in the local frame (HOME_POSITION.x, y, z)
     east_m: float = 0.0
     down_m: float = 0.0
-
-
-@dataclass(frozen=True, slots=True)
-class VehiclePose:
-    """Vehicle position (local NED, m) and attitude (rad) at the detection's capture time."""
-
-    north_m: float
-    east_m: float
-    down_m: float
-    roll_rad: float
-    pitch_rad: float
-    yaw_rad: float
 
 
 def _rot_z(a: float) -> np.ndarray:

@@ -26,17 +26,16 @@ from typing import Protocol
 import numpy as np
 from scipy.stats import chi2
 
-from companion.control.law import TargetState
 from companion.estimation.confirmation import Confirmation, ConfirmationParams
 from companion.estimation.filters import CtrvTrack, ImmTrack, ModelNoise
 from companion.estimation.motion_models import OMEGA, PSI, Matrix, V, Vector
+from companion.values import Measurement, TargetState
 
 __all__ = [
     "MODELS",
     "RESULTS",
     "Estimate",
     "EstimatorParams",
-    "Measurement",
     "TargetEstimator",
     "TargetSource",
     "position_sigma_m",
@@ -128,19 +127,6 @@ class EstimatorParams:
             ctrv_switch_speed_m_s=self.min_speed_m_s,
             init_yaw_rate_sigma_rad_s=self.init_yaw_rate_sigma_rad_s,
         )
-
-
-@dataclass(frozen=True, slots=True)
-class Measurement:
-    """One detection: capture time s, NED position m with 2x2 covariance m^2, and optionally
-    a NED velocity (vn, ve) m/s with its 2x2 covariance (m/s)^2."""
-
-    t_s: float
-    north: float
-    east: float
-    cov_pos: np.ndarray
-    vel: tuple[float, float] | None = None
-    cov_vel: np.ndarray | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import math
 
-from companion.config import CameraConfig
 from companion.estimation.confirmation import major_sigma_m
-from companion.estimation.estimator import Estimate, Measurement
+from companion.estimation.estimator import Estimate
+from companion.values import CameraConfig, Measurement
 
 G_M_S2 = 9.80665
 # A ray flatter than this meets flat ground more than 11.4 heights away, where one degree of

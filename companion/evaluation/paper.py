@@ -12,6 +12,7 @@ import math
 from dataclasses import asdict, dataclass, field
 
 from companion.control import law, limits
+from companion.values import OwnState, TargetState
 from sim_bridge.models.ideal_multirotor import FirstOrderVelocityLoop
 from sim_bridge.scenario import Scenario
 
@@ -71,8 +72,8 @@ def run(
     for k in range(steps + 1):
         v = vehicle.state
         tt = target.state
-        own = law.OwnState(v.north, v.east, v.yaw)
-        ts = law.TargetState(tt.north, tt.east, tt.heading, tt.speed, tt.yaw_rate)
+        own = OwnState(v.north, v.east, v.yaw)
+        ts = TargetState(tt.north, tt.east, tt.heading, tt.speed, tt.yaw_rate)
         out = law.compute(own, limits.stationary_target(ts, mp), lp)
         cmd = limits.apply(
             limits.Command(out.vx, out.vy, out.yaw_rate),

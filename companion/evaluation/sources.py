@@ -21,12 +21,11 @@ from dataclasses import replace
 import numpy as np
 
 from companion.config import Config
-from companion.control.law import TargetState, wrap_pi
+from companion.control.law import wrap_pi
 from companion.estimation.estimator import (
     RESULTS,
     Estimate,
     EstimatorParams,
-    Measurement,
     TargetEstimator,
     TargetSource,
     position_sigma_m,
@@ -35,6 +34,7 @@ from companion.estimation.estimator import (
 )
 from companion.estimation.motion_models import ctrv_transition
 from companion.tracker import make_estimator
+from companion.values import Measurement, TargetState
 from sim_bridge.models.target import TargetTruth
 
 SOURCES = ("estimator", "estimator-ungated", "oracle")
