@@ -1,4 +1,5 @@
-"""The values the core passes between its parts: the target, the vehicle, a measurement, the camera.
+"""The values the core passes between its parts: the target, the vehicle, a measurement, the camera;
+and gravity.
 
 A leaf: it imports nothing of the project, so the law, the estimator, the limits and the
 configuration can all take these types without importing each other.
@@ -9,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+GRAVITY_M_S2 = 9.80665  # standard gravity
 
 
 @dataclass(frozen=True, slots=True)

@@ -16,7 +16,7 @@ from companion.config import Config
 from companion.estimation import plausibility
 from companion.estimation.estimator import EstimatorParams, TargetEstimator
 from companion.tracker import Tracker
-from companion.values import CameraConfig, Measurement
+from companion.values import GRAVITY_M_S2, CameraConfig, Measurement
 
 COV = np.eye(2) * 0.25
 
@@ -28,7 +28,7 @@ def test_the_default_range_is_the_highest_ray_the_camera_can_see() -> None:
     # The default camera's top edge (45 - 25 = 20 deg) minus the airframe's 22 deg at 4 m/s^2: the cap.
     assert plausibility.default_max_range_m(cam, 10.0, False, 4.0) == pytest.approx(cap)
     steep = replace(cam, tilt_deg=80.0, vfov_deg=40.0)  # top edge 60 deg, 38 deg with the airframe's tilt
-    top = 60.0 - math.degrees(math.atan2(4.0, plausibility.G_M_S2))
+    top = 60.0 - math.degrees(math.atan2(4.0, GRAVITY_M_S2))
     want = 10.0 / math.tan(math.radians(top))
     assert plausibility.default_max_range_m(steep, 10.0, False, 4.0) == pytest.approx(want)
     assert plausibility.default_max_range_m(steep, 20.0, False, 4.0) == pytest.approx(

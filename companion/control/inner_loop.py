@@ -53,7 +53,6 @@ __all__ = [
 ]
 
 FLAVOURS = ("px4", "ardupilot")
-GRAVITY_M_S2 = 9.80665
 
 # PX4 v1.14 SIH, MPC_XY_VEL_P_ACC 1.8 / I 0.4 / D 0.2, MPC_TILTMAX_AIR 45 deg: fitted on
 # px4-sih-v1.14-body-steps.csv (least squares on the NED velocity, the whole profile).

@@ -41,6 +41,7 @@ import scipy.sparse as sp
 from companion.control import law, limits
 from companion.control.car_prediction import CarPrediction
 from companion.control.inner_loop import PSC_JERK_XY_DEFAULT_M_S3, InnerLoop
+from companion.values import GRAVITY_M_S2
 
 __all__ = ["POLYGON_SIDES", "CameraView", "Plan", "PredictiveParams", "Reference", "TrackingQp"]
 
@@ -54,7 +55,6 @@ _ACCEPTED = {
     osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
     osqp.SolverStatus.OSQP_MAX_ITER_REACHED,  # the budget: the warm-started iterate is the plan
 }
-GRAVITY_M_S2 = 9.80665
 VIEW_MARGIN_RAD = math.radians(6.0)  # keep the car this far inside the frame's top and bottom edges
 # Beyond the band by this long at full speed, the view no longer caps the acceleration toward the car.
 VIEW_UNCAPPED_S = 0.5

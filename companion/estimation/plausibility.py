@@ -19,9 +19,8 @@ import math
 
 from companion.estimation.confirmation import major_sigma_m
 from companion.estimation.estimator import Estimate
-from companion.values import CameraConfig, Measurement
+from companion.values import GRAVITY_M_S2, CameraConfig, Measurement
 
-G_M_S2 = 9.80665
 # A ray flatter than this meets flat ground more than 11.4 heights away, where one degree of
 # pointing error moves the ground point by more than 2.3 heights: nothing to steer by.
 MIN_DEPRESSION_DEG = 5.0
@@ -41,7 +40,7 @@ def default_max_range_m(
     cap = height_m / math.tan(math.radians(MIN_DEPRESSION_DEG))
     if gimbal_moves:
         return cap
-    top_deg = cam.tilt_deg - 0.5 * cam.vfov_deg - math.degrees(math.atan2(max_accel_m_s2, G_M_S2))
+    top_deg = cam.tilt_deg - 0.5 * cam.vfov_deg - math.degrees(math.atan2(max_accel_m_s2, GRAVITY_M_S2))
     if top_deg <= MIN_DEPRESSION_DEG:
         return cap
     return height_m / math.tan(math.radians(top_deg))
