@@ -25,6 +25,7 @@ from companion import events as ev
 from companion import tracker as tr
 from companion.errors import RuntimeFailure
 from companion.mavlink.backend import Backend
+from companion.mavlink.flavours import Flavour, flavour_named
 from companion.telemetry import Telemetry
 
 log = logging.getLogger("companion")
@@ -100,37 +101,22 @@ class App:
     # ---- events --------------------------------------------------------------------
 
     def on_event(self, e: ev.Event, wall_s: float) -> None:
-        t = self.tracker
-        actions: list[act.Action] = []
+        """A backend's event: the tracker's to answer; the shell keeps what its bring-up and
+        the log need."""
         match e:
             case ev.LocalPosition():
-                self.height_m = t.home_down_m() - e.down_m
-                actions = t.on_local_position(e, wall_s)
-            case ev.Attitude():
-                actions = t.on_attitude(e)
+                self.height_m = self.tracker.home_down_m() - e.down_m
             case ev.Heartbeat():
-                actions = t.on_heartbeat(e, wall_s)
                 self.heartbeat_seen.set()
-            case ev.HomePosition():
-                actions = t.on_home(e)
-            case ev.GimbalAttitude():
-                actions = t.on_gimbal(e)
-            case ev.ImageDetection() | ev.GeoDetection() | ev.FollowTarget():
-                actions = t.on_detection(e)
             case ev.ArmReadiness():
-                self.readiness = ev.ArmReadiness(
-                    e.prearm_ok if e.prearm_ok is not None else self.readiness.prearm_ok,
-                    e.ekf_flags if e.ekf_flags is not None else self.readiness.ekf_flags,
-                    e.gps_fix_type if e.gps_fix_type is not None else self.readiness.gps_fix_type,
-                )
+                self.readiness = self.readiness.merged(e)
             case ev.StatusText():
                 log.log(log_level(e.severity), "autopilot: %s", e.text)
             case ev.LinkClosed():
                 log.error("%s", e.text)
                 self.link_failure = e.text
                 self.stop.set()
-            case ev.CommandAck():
-                pass
+        actions = self.tracker.handle(e, wall_s)
         self.state_changed.set()
         self.execute(actions, wall_s)
 
@@ -166,13 +152,23 @@ class App:
         task.add_done_callback(self._tasks.discard)
         return task
 
+    def _flavour(self) -> Flavour | None:
+        """The autopilot's flavour, once the tracker knows which autopilot it is."""
+        ap = self.tracker.modes.autopilot
+        return flavour_named(ap.name) if ap is not None else None
+
+    def _tell(self, e: ev.Event) -> None:
+        """The shell's own happening, to the tracker as an event."""
+        now = time.monotonic()
+        self.execute(self.tracker.handle(e, now), now)
+
     async def _request_mode(self, kind: str) -> bool:
-        flavour = self.tracker.flavour
+        flavour = self._flavour()
         if flavour is None:
             return False
         ok, reason = await self.backend.set_mode(flavour, kind)
         if not ok and not self.closing:
-            self.execute(self.tracker.on_command_failed(kind, reason), time.monotonic())
+            self._tell(ev.CommandFailed(kind, reason))
         return ok
 
     async def _gimbal_take(self) -> None:
@@ -200,11 +196,16 @@ class App:
             with contextlib.suppress(TimeoutError):
                 await asyncio.wait_for(self.state_changed.wait(), remaining)
 
+    def _offboard(self) -> bool:
+        """The vehicle is in OFFBOARD/GUIDED, as its last HEARTBEAT says."""
+        vm = self.tracker.vehicle_mode
+        return vm is not None and vm.is_offboard
+
     async def _bringup(self, b: Bringup) -> None:
         t = self.tracker
-        t.standby = True
+        self._tell(ev.BringupStarted())
         await asyncio.wait_for(self.heartbeat_seen.wait(), b.timeout_s)
-        flavour = t.flavour
+        flavour = self._flavour()
         assert flavour is not None  # set by the first heartbeat
         log.info("bring-up: waiting until %s can arm", flavour.name)
         await self._wait_for("HOME_POSITION", lambda: t.home is not None, b.timeout_s)
@@ -223,12 +224,8 @@ class App:
                 ok, reason = await self.backend.set_mode(flavour, "offboard")
                 if ok:
                     with contextlib.suppress(TimeoutError):
-                        await self._wait_for(
-                            "GUIDED in HEARTBEAT",
-                            lambda: t.custom_mode is not None and flavour.is_offboard(t.custom_mode),
-                            3.0,
-                        )
-                if t.custom_mode is None or not flavour.is_offboard(t.custom_mode):
+                        await self._wait_for("GUIDED in HEARTBEAT", self._offboard, 3.0)
+                if not self._offboard():
                     log.warning("bring-up: GUIDED not confirmed (%s), retrying", reason or "reverted")
                     continue
             ok, reason = await self.backend.arm()
@@ -247,11 +244,7 @@ class App:
             "takeoff height", lambda: (self.height_m or 0.0) >= 0.9 * b.height_m, b.timeout_s
         )
         log.info("bring-up: at %.1f m; tracking", self.height_m or 0.0)
-        t.engage_auto = True
-        t.standby = False
-        if t.custom_mode is not None and flavour.is_offboard(t.custom_mode):
-            # ArduPilot is already in GUIDED: engaged from the next heartbeat on.
-            t.requested = "offboard"
+        self._tell(ev.BringupDone())
 
     # ---- run -----------------------------------------------------------------------
 

@@ -1,7 +1,9 @@
 """What a backend delivers to the tracker: typed, validated values, never raw MAVLink.
 
 Every float here is finite (decode.py drops messages that are not); times are vehicle
-time in seconds (the autopilot's time_boot_ms / 1000) unless named wall_s.
+time in seconds (the autopilot's time_boot_ms / 1000) unless named wall_s. Bit fields and
+enumerations are decoded where they arrive (companion.mavlink): modes by name, flags as
+booleans. The shell's own happenings (bring-up, a refused command) are events too.
 """
 
 from __future__ import annotations
@@ -10,11 +12,20 @@ from dataclasses import dataclass
 
 
 @dataclass(frozen=True, slots=True)
-class Heartbeat:
-    autopilot: int  # MAV_AUTOPILOT_* (12 PX4, 3 ArduPilot)
-    custom_mode: int
+class VehicleMode:
+    """The autopilot's flight mode as its ground station names it."""
+
+    flavour: str  # "px4" or "ardupilot" (companion.autopilot)
+    name: str  # "OFFBOARD", "AUTO.LOITER", "GUIDED", "BRAKE", ...
+    is_offboard: bool  # PX4 OFFBOARD / ArduPilot GUIDED: the mode our setpoints fly
     armed: bool
-    system_status: int
+
+
+@dataclass(frozen=True, slots=True)
+class Heartbeat:
+    """An autopilot's HEARTBEAT (one of a flavour the app knows)."""
+
+    mode: VehicleMode
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,7 +64,7 @@ class HomePosition:
 class GimbalAttitude:
     t_s: float
     q: tuple[float, float, float, float]  # w, x, y, z
-    flags: int
+    yaw_in_earth_frame: bool  # else the yaw is relative to the vehicle's heading (gimbal v2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -78,22 +89,33 @@ class GeoDetection:
 
 @dataclass(frozen=True, slots=True)
 class FollowTarget:
-    timestamp_ms: int
-    est_capabilities: int
+    """FOLLOW_TARGET with its position estimate (est_capabilities' position bit); the velocity
+    only when its bit is set."""
+
+    timestamp_ms: int  # the sender's clock (ms): its boot or the epoch
     lat_e7: int
     lon_e7: int
     alt_m: float
-    vel_ned_m_s: tuple[float, float, float]
+    vel_ned_m_s: tuple[float, float, float] | None
     position_cov: tuple[float, float, float]
 
 
 @dataclass(frozen=True, slots=True)
 class ArmReadiness:
-    """What the autopilot says about being armable (PX4 SYS_STATUS; ArduPilot EKF + GPS)."""
+    """What the autopilot says about being armable (PX4 SYS_STATUS; ArduPilot EKF + GPS);
+    None: not reported (yet)."""
 
     prearm_ok: bool | None = None  # PX4: SYS_STATUS health bit PREARM_CHECK
-    ekf_flags: int | None = None  # ArduPilot: EKF_STATUS_REPORT.flags
-    gps_fix_type: int | None = None
+    ekf_position_ok: bool | None = None  # ArduPilot EKF: absolute horizontal position, not constant
+    gps_fix_type: int | None = None  # GPS_FIX_TYPE: 3 = 3D
+
+    def merged(self, newer: ArmReadiness) -> ArmReadiness:
+        """These facts updated with those the newer report has (each message carries one)."""
+        return ArmReadiness(
+            newer.prearm_ok if newer.prearm_ok is not None else self.prearm_ok,
+            newer.ekf_position_ok if newer.ekf_position_ok is not None else self.ekf_position_ok,
+            newer.gps_fix_type if newer.gps_fix_type is not None else self.gps_fix_type,
+        )
 
 
 @dataclass(frozen=True, slots=True)
@@ -115,6 +137,24 @@ class LinkClosed:
     text: str
 
 
+@dataclass(frozen=True, slots=True)
+class BringupStarted:
+    """The shell began arming and taking off (--arm --takeoff): no setpoints, no engagement."""
+
+
+@dataclass(frozen=True, slots=True)
+class BringupDone:
+    """The vehicle is at its takeoff height: track, and engage once the target is seen."""
+
+
+@dataclass(frozen=True, slots=True)
+class CommandFailed:
+    """A mode request ("offboard" / "hold") refused or unanswered after its retries."""
+
+    kind: str
+    reason: str
+
+
 Event = (
     Heartbeat
     | LocalPosition
@@ -128,4 +168,7 @@ Event = (
     | StatusText
     | CommandAck
     | LinkClosed
+    | BringupStarted
+    | BringupDone
+    | CommandFailed
 )

@@ -51,7 +51,7 @@ def test_the_periodic_summary_is_a_debug_notice() -> None:
     cfg = replace(cfg, telemetry=replace(cfg.telemetry, summary_period_s=0.5))
     tr = Tracker(cfg, make_estimator(cfg))
     tr.on_attitude(ev.Attitude(0.0, 0.0, 0.0, 0.0))
-    tr.on_heartbeat(ev.Heartbeat(12, 0x03040000, True, 4), 0.0)
+    tr.on_heartbeat(ev.Heartbeat(ev.VehicleMode("px4", "AUTO.LOITER", is_offboard=False, armed=True)), 0.0)
     out = []
     for k in range(60):
         t = 0.02 * k

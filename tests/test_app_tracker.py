@@ -14,12 +14,13 @@ from companion import events as ev
 from companion.actions import Notice, RequestMode, Setpoint
 from companion.config import Config
 from companion.estimation.estimator import EstimatorParams, TargetEstimator
-from companion.tracker import Mode, Tracker
+from companion.tracker import Tracker
+from companion.tracking.modes import Mode
 from companion.values import Measurement
 
-PX4_HOLD = 0x03040000  # AUTO.LOITER
-PX4_OFFBOARD = 0x00060000
-PX4_POSCTL = 0x00030000
+PX4_HOLD = ev.VehicleMode("px4", "AUTO.LOITER", is_offboard=False, armed=True)
+PX4_OFFBOARD = ev.VehicleMode("px4", "OFFBOARD", is_offboard=True, armed=True)
+PX4_POSCTL = ev.VehicleMode("px4", "POSCTL", is_offboard=False, armed=True)
 
 
 def make(engage: bool = True, **tracker: object) -> Tracker:
@@ -28,8 +29,8 @@ def make(engage: bool = True, **tracker: object) -> Tracker:
     return Tracker(cfg, TargetEstimator(EstimatorParams()), engage=engage)
 
 
-def hb(mode: int) -> ev.Heartbeat:
-    return ev.Heartbeat(12, mode, True, 4)
+def hb(mode: ev.VehicleMode) -> ev.Heartbeat:
+    return ev.Heartbeat(mode)
 
 
 def state(t_s: float, north: float = 0.0) -> ev.LocalPosition:
@@ -47,7 +48,7 @@ def fly(tr: Tracker, t0: float, t1: float, target_speed: float | None = 5.0, wal
     t = t0
     while t < t1 - 1e-9:
         if k % 50 == 0:
-            out += tr.on_heartbeat(hb(tr.custom_mode if tr.custom_mode is not None else PX4_HOLD), wall0 + t)
+            out += tr.on_heartbeat(hb(tr.vehicle_mode or PX4_HOLD), wall0 + t)
         out += tr.on_attitude(ev.Attitude(t, 0.0, 0.0, 0.0))
         if target_speed is not None and k % 3 == 0:
             see_target(tr, t, 20.0 + target_speed * t)

@@ -285,7 +285,7 @@ async def test_a_target_that_jumps_20_m_is_followed_within_1_s_and_a_single_outl
         before_jump.append(app.tracker.est.counters["reinitialised"])
 
         def sample(p: Plant) -> None:
-            r = app.tracker.last_record
+            r = app.tracker.report.last_record
             if r is not None:
                 tgt = p.target.state
                 errors.append((p.clock.t_s, math.hypot(r.target_north - tgt.north, r.target_east - tgt.east)))

@@ -8,8 +8,18 @@ import numpy as np
 import pymap3d
 import pytest
 
+from companion import events as ev
 from companion.estimation import detections as det
-from companion.values import CameraConfig
+from companion.mavlink.decode import (
+    FOLLOW_TARGET_POS,
+    FOLLOW_TARGET_VEL,
+    GIMBAL_FLAG_YAW_IN_EARTH_FRAME,
+    GIMBAL_FLAG_YAW_IN_VEHICLE_FRAME,
+    Decoder,
+    gimbal_yaw_in_earth_frame,
+)
+from companion.mavlink.wire import mavlink2
+from companion.values import CameraConfig, Measurement
 from sim_bridge.models.camera import project
 from sim_bridge.models.gimbal import GimbalPose, camera_to_ned, quaternion
 from sim_bridge.models.vehicle import VehicleState
@@ -53,11 +63,11 @@ def test_gimbal_quaternion_in_earth_frame_gives_the_same_point() -> None:
     pose = GimbalPose(0.3, math.radians(50))
     r_true = camera_to_ned(v.roll, v.pitch, v.yaw, pose.pan, pose.tilt)
     q = quaternion(r_true)
-    r = det.camera_to_ned_gimbal(q, det.GIMBAL_FLAG_YAW_IN_EARTH_FRAME, v.yaw)
+    r = det.camera_to_ned_gimbal(q, gimbal_yaw_in_earth_frame(GIMBAL_FLAG_YAW_IN_EARTH_FRAME), v.yaw)
     np.testing.assert_allclose(r, r_true, atol=1e-9)
     # The same camera attitude, yaw reported relative to the vehicle's heading.
     q_rel = quaternion(det._rot_z(-v.yaw) @ r_true)
-    r2 = det.camera_to_ned_gimbal(q_rel, det.GIMBAL_FLAG_YAW_IN_VEHICLE_FRAME, v.yaw)
+    r2 = det.camera_to_ned_gimbal(q_rel, gimbal_yaw_in_earth_frame(GIMBAL_FLAG_YAW_IN_VEHICLE_FRAME), v.yaw)
     np.testing.assert_allclose(r2, r_true, atol=1e-9)
 
 
@@ -112,10 +122,21 @@ def test_geo_status_without_accuracy_uses_configured_noise_and_no_velocity() -> 
 
 
 def test_follow_target_needs_the_position_bit_and_uses_velocity_only_with_its_bit() -> None:
-    args = (473977420, 85455940, 488.0, (3.0, 4.0, 0.0), (0.0, 0.0, 0.0), HOME, CAM)
-    assert det.follow_target_to_measurement(1.0, 0, *args) is None
-    pos_only = det.follow_target_to_measurement(1.0, det.FOLLOW_TARGET_POS, *args)
-    both = det.follow_target_to_measurement(1.0, det.FOLLOW_TARGET_POS | det.FOLLOW_TARGET_VEL, *args)
+    def measured(caps: int) -> Measurement | None:
+        msg = mavlink2.MAVLink_follow_target_message(
+            1000, caps, 473977420, 85455940, 488.0, [3.0, 4.0, 0.0], [0.0] * 3, [1.0, 0.0, 0.0, 0.0],
+            [0.0] * 3, [0.0] * 3, 0,
+        )  # fmt: skip
+        e = Decoder().decode(msg)
+        if e is None:
+            return None
+        assert isinstance(e, ev.FollowTarget)
+        return det.follow_target_to_measurement(
+            1.0, e.lat_e7, e.lon_e7, e.alt_m, e.vel_ned_m_s, e.position_cov, HOME, CAM
+        )
+
+    assert measured(0) is None
+    pos_only, both = measured(FOLLOW_TARGET_POS), measured(FOLLOW_TARGET_POS | FOLLOW_TARGET_VEL)
     assert pos_only is not None and pos_only.vel is None
     assert both is not None and both.vel == (3.0, 4.0)
 

@@ -18,8 +18,9 @@ from companion.actions import Setpoint
 from companion.config import Config
 from companion.estimation.estimator import EstimatorParams, TargetEstimator
 from companion.mavlink.decode import Decoder
-from companion.mavlink.flavours import ArduPilot, Px4, flavour_for
-from companion.tracker import Mode, Tracker
+from companion.mavlink.flavours import ArduPilot, Px4
+from companion.tracker import Tracker
+from companion.tracking.modes import Mode
 
 DATA = Path(__file__).parent / "data"
 PX4_TLOG = DATA / "px4-sitl-v1.14-offboard.tlog"
@@ -49,9 +50,7 @@ def mode_sequence(events: list[tuple[float, ev.Event]]) -> list[tuple[str, bool]
     seq: list[tuple[str, bool]] = []
     for _, e in events:
         if isinstance(e, ev.Heartbeat):
-            f = flavour_for(e.autopilot)
-            assert f is not None
-            item = (f.mode_name(e.custom_mode), e.armed)
+            item = (e.mode.name, e.mode.armed)
             if not seq or seq[-1] != item:
                 seq.append(item)
     return seq
@@ -61,11 +60,7 @@ def first_ready_s(events: list[tuple[float, ev.Event]], flavour: Px4 | ArduPilot
     r = ev.ArmReadiness()
     for t, e in events:
         if isinstance(e, ev.ArmReadiness):
-            r = ev.ArmReadiness(
-                e.prearm_ok if e.prearm_ok is not None else r.prearm_ok,
-                e.ekf_flags if e.ekf_flags is not None else r.ekf_flags,
-                e.gps_fix_type if e.gps_fix_type is not None else r.gps_fix_type,
-            )
+            r = r.merged(e)
             if flavour.arm_blocker(r) is None:
                 return t
     return None
@@ -74,7 +69,7 @@ def first_ready_s(events: list[tuple[float, ev.Event]], flavour: Px4 | ArduPilot
 def test_px4_is_detected_and_its_modes_decode_as_the_flight_went() -> None:
     events, _ = decoded(PX4_TLOG)
     hb = next(e for _, e in events if isinstance(e, ev.Heartbeat))
-    assert isinstance(flavour_for(hb.autopilot), Px4)
+    assert hb.mode.flavour == "px4"
     assert mode_sequence(events) == [
         ("AUTO.LOITER", False),
         ("AUTO.TAKEOFF", True),
@@ -88,7 +83,7 @@ def test_px4_is_detected_and_its_modes_decode_as_the_flight_went() -> None:
 def test_ardupilot_is_detected_and_its_modes_decode_as_the_flight_went() -> None:
     events, _ = decoded(AP_TLOG)
     hb = next(e for _, e in events if isinstance(e, ev.Heartbeat))
-    assert isinstance(flavour_for(hb.autopilot), ArduPilot)
+    assert hb.mode.flavour == "ardupilot"
     assert mode_sequence(events) == [
         ("STABILIZE", False),
         ("GUIDED", False),
@@ -102,7 +97,7 @@ def test_px4_becomes_armable_when_its_prearm_health_bit_sets() -> None:
     events, _ = decoded(PX4_TLOG)
     t = first_ready_s(events, Px4())
     assert t is not None and 5.0 < t < 10.0  # SIH: about 7 s after the recording started
-    arm_t = next(t for t, e in events if isinstance(e, ev.Heartbeat) and e.armed)
+    arm_t = next(t for t, e in events if isinstance(e, ev.Heartbeat) and e.mode.armed)
     assert t < arm_t
 
 
@@ -110,7 +105,7 @@ def test_ardupilot_becomes_armable_only_with_ekf_absolute_position_and_3d_fix() 
     events, _ = decoded(AP_TLOG)
     t = first_ready_s(events, ArduPilot())
     assert t is not None and t > 15.0  # the EKF needs 16-42 s after boot
-    arm_t = next(t for t, e in events if isinstance(e, ev.Heartbeat) and e.armed)
+    arm_t = next(t for t, e in events if isinstance(e, ev.Heartbeat) and e.mode.armed)
     assert t < arm_t
 
 

@@ -71,7 +71,7 @@ def test_the_tracker_counts_implausible_detections_and_the_estimator_never_sees_
     cfg = Config()
     tr = Tracker(cfg, TargetEstimator(EstimatorParams()))
     tr.on_home(ev.HomePosition(47.0, 8.0, 400.0, 0.0, 0.0, 0.0))
-    h = tr.geo_home
+    h = tr.intake.geo_home
     assert h is not None
 
     def geo(north: float, east: float) -> ev.GeoDetection:
@@ -90,12 +90,12 @@ def test_the_tracker_counts_implausible_detections_and_the_estimator_never_sees_
     assert (tr.counters.detections_out_of_range, tr.counters.detections_too_fast) == (0, 2)
     assert tr.est.counters == accepted
     assert tr.counter_values()["detections_too_fast"] == 2
-    pose = tr.poses[-1].pose
+    pose = tr.intake.poses[-1].pose
     # The camera's range (114 m at 10 m) is an image detection's only; a configured range is every source's.
-    assert tr._max_range_m(pose, image=True) == pytest.approx(114.3, abs=0.1)
-    assert tr._max_range_m(pose, image=False) == math.inf
+    assert tr.intake._max_range_m(pose, image=True) == pytest.approx(114.3, abs=0.1)
+    assert tr.intake._max_range_m(pose, image=False) == math.inf
     fixed = Tracker(replace(cfg, detections=replace(cfg.detections, max_range_m=300.0)), tr.est)
-    assert fixed._max_range_m(pose, image=False) == 300.0
+    assert fixed.intake._max_range_m(pose, image=False) == 300.0
 
 
 def test_a_geo_fix_far_beyond_the_cameras_range_is_taken() -> None:
@@ -104,7 +104,7 @@ def test_a_geo_fix_far_beyond_the_cameras_range_is_taken() -> None:
     cfg = Config()
     tr = Tracker(cfg, TargetEstimator(EstimatorParams()))
     tr.on_home(ev.HomePosition(47.0, 8.0, 400.0, 0.0, 0.0, 0.0))
-    h = tr.geo_home
+    h = tr.intake.geo_home
     assert h is not None
     lat, lon, _ = pymap3d.ned2geodetic(500.0, 0.0, 0.0, h.lat_deg, h.lon_deg, h.alt_m)
     tr.on_attitude(ev.Attitude(0.0, 0.0, 0.0, 0.0))

@@ -33,11 +33,6 @@ from companion.values import CameraConfig, Measurement, VehiclePose
 MAX_RANGE_M = 500.0  # a ray meeting the ground farther than this is too flat to use
 MIN_RAY_DOWN = 0.02  # the ray's down component (unit vector) below which it misses the ground
 MAX_CLOCK_SKEW_S = 5.0
-FOLLOW_TARGET_POS = 1  # est_capabilities bit 0
-FOLLOW_TARGET_VEL = 2  # est_capabilities bit 1
-GIMBAL_FLAG_YAW_LOCK = 16
-GIMBAL_FLAG_YAW_IN_VEHICLE_FRAME = 32
-GIMBAL_FLAG_YAW_IN_EARTH_FRAME = 64
 
 
 @dataclass(frozen=True, slots=True)
@@ -95,18 +90,15 @@ def camera_to_ned_fixed(pose: VehiclePose, cam: CameraConfig) -> np.ndarray:
 
 
 def camera_to_ned_gimbal(
-    q: tuple[float, float, float, float], flags: int, vehicle_yaw_rad: float
+    q: tuple[float, float, float, float], yaw_in_earth_frame: bool, vehicle_yaw_rad: float
 ) -> np.ndarray:
     """Camera-to-NED rotation from GIMBAL_DEVICE_ATTITUDE_STATUS.
 
     Gimbal v2: roll and pitch are relative to the horizon; yaw is relative to the vehicle's
-    heading unless the earth-frame flag (or, from older gimbals, yaw lock) is set.
+    heading unless it is in the earth frame.
     """
     r = quaternion_to_matrix(q)
-    earth = bool(flags & GIMBAL_FLAG_YAW_IN_EARTH_FRAME) or (
-        bool(flags & GIMBAL_FLAG_YAW_LOCK) and not flags & GIMBAL_FLAG_YAW_IN_VEHICLE_FRAME
-    )
-    return r if earth else _rot_z(vehicle_yaw_rad) @ r
+    return r if yaw_in_earth_frame else _rot_z(vehicle_yaw_rad) @ r
 
 
 def _ground_point(
@@ -218,21 +210,15 @@ def follow_target_time(timestamp_ms: int, vehicle_t_s: float, latency_s: float) 
 
 def follow_target_to_measurement(
     t_s: float,
-    est_capabilities: int,
     lat_e7: int,
     lon_e7: int,
     alt_m: float,
-    vel_ned: tuple[float, float, float],
+    vel_ned: tuple[float, float, float] | None,
     position_cov: tuple[float, float, float],
     home: Home,
     cam: CameraConfig,
 ) -> Measurement | None:
     """FOLLOW_TARGET to a measurement; position_cov[0], [1] taken as variances, m^2, if given."""
-    if not est_capabilities & FOLLOW_TARGET_POS:
-        return None
-    has_vel = bool(est_capabilities & FOLLOW_TARGET_VEL)
     var = [c for c in position_cov[:2] if _finite_pos(c)]
     h_acc = math.sqrt(max(var)) if len(var) == 2 else math.nan
-    return geo_to_measurement(
-        t_s, lat_e7, lon_e7, alt_m, h_acc, vel_ned if has_vel else None, math.nan, home, cam
-    )
+    return geo_to_measurement(t_s, lat_e7, lon_e7, alt_m, h_acc, vel_ned, math.nan, home, cam)

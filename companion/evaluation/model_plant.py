@@ -26,13 +26,16 @@ from companion import actions as act
 from companion import events as ev
 from companion.config import Config
 from companion.estimation.estimator import TargetSource
-from companion.mavlink.pymavlink_backend import (
+from companion.mavlink.decode import gimbal_yaw_in_earth_frame
+from companion.mavlink.flavours import flavour_named, vehicle_mode
+from companion.mavlink.wire import (
     GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME,
     MAV_FRAME_BODY_NED,
     RESULT_NAMES,
     TYPE_MASK_VEL_YAWRATE,
 )
-from companion.tracker import Mode, Tracker
+from companion.tracker import Tracker
+from companion.tracking.modes import Mode
 from sim_bridge.autopilot import FLAVOURS, SetpointIn
 from sim_bridge.autopilot.base import mavlink
 from sim_bridge.autopilot.timing import StreamTiming
@@ -46,7 +49,8 @@ from sim_bridge.world import World
 
 TRACKED_STREAMS = ("HEARTBEAT", "HOME_POSITION", "GIMBAL_DEVICE_ATTITUDE_STATUS", "ATTITUDE", STATE_MESSAGE)
 TRUTH_HISTORY_S = 2.0  # target truth kept for a source that looks up a detection's capture time
-_GIMBAL_FLAGS = mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME  # as the plant's gimbal status has them
+# As the plant's gimbal status has its flags, decoded as the backend decodes them.
+_GIMBAL_YAW_IN_EARTH_FRAME = gimbal_yaw_in_earth_frame(mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME)
 
 
 @dataclass(frozen=True, slots=True)
@@ -95,6 +99,7 @@ class ModelPlant:
         self.world = World(scenario, autopilot, start_airborne=True)
         self.schedule = StreamSchedule.of_plant(autopilot)
         self.tracker = Tracker(cfg, make_source(self.target_at), engage=True)
+        self.flavour = flavour_named(autopilot)  # the plant's, as the backend's decoder finds it
         self.on_sample = on_sample
         self.setpoints = 0
         self.refused: dict[str, int] = {}
@@ -153,7 +158,7 @@ class ModelPlant:
         for name in self.schedule.due(k):
             if name == "HEARTBEAT":
                 armed = bool(ap.base_mode() & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-                hb = ev.Heartbeat(ap.mav_autopilot, ap.custom_mode(), armed, ap.system_status())
+                hb = ev.Heartbeat(vehicle_mode(self.flavour, ap.custom_mode(), armed))
                 self._execute(tr.on_heartbeat(hb, t), t)
             elif name == "HOME_POSITION":
                 hn, he = ap.home_ne
@@ -163,7 +168,7 @@ class ModelPlant:
                 self._execute(tr.on_home(home), t)
             elif name == "GIMBAL_DEVICE_ATTITUDE_STATUS":
                 q = vehicle_frame_quaternion(st.roll, st.pitch, pose.pan, pose.tilt)
-                self._execute(tr.on_gimbal(ev.GimbalAttitude(ms * 1e-3, q, _GIMBAL_FLAGS)), t)
+                self._execute(tr.on_gimbal(ev.GimbalAttitude(ms * 1e-3, q, _GIMBAL_YAW_IN_EARTH_FRAME)), t)
             elif name == "ATTITUDE":
                 att_s = round(self.schedule.timing.attitude_time_s(k) * 1000.0) * 1e-3
                 self._execute(tr.on_attitude(ev.Attitude(att_s, st.roll, st.pitch, st.yaw)), t)
@@ -184,10 +189,10 @@ class ModelPlant:
             lat, lon, alt = w.geodetic(det.north, det.east, det.down)
             var = det.sigma**2
             vel = (det.vn, det.ve, det.vd)
-            e = ev.FollowTarget(ms, 0b11, round(lat * 1e7), round(lon * 1e7), alt, vel, (var, var, var))
+            e = ev.FollowTarget(ms, round(lat * 1e7), round(lon * 1e7), alt, vel, (var, var, var))
         else:
             q = vehicle_frame_quaternion(det.roll, det.pitch, det.pan, det.tilt)
-            self._execute(tr.on_gimbal(ev.GimbalAttitude(ms * 1e-3, q, _GIMBAL_FLAGS)), t)
+            self._execute(tr.on_gimbal(ev.GimbalAttitude(ms * 1e-3, q, _GIMBAL_YAW_IN_EARTH_FRAME)), t)
             if det.source == "image":
                 e = ev.ImageDetection(det.point_x, det.point_y)
             else:
@@ -229,15 +234,14 @@ class ModelPlant:
         """MAV_CMD_DO_SET_MODE with the flavour's params, as the backend sends and retries it."""
         tr = self.tracker
         ap = self.world.autopilot
-        assert tr.flavour is not None  # a RequestMode comes after the flavour is known
-        base, main, sub = (
-            int(p) for p in (tr.flavour.OFFBOARD if kind == "offboard" else tr.flavour.HOLD).params
-        )
+        mode = self.flavour.OFFBOARD if kind == "offboard" else self.flavour.HOLD
+        base, main, sub = (int(p) for p in mode.params)
         result = ap.request_mode(ap.mode_from_custom(base, main, sub), t)
         if result == mavlink.MAV_RESULT_ACCEPTED:
             return
         tc = tr.cfg.tracker
         if result == mavlink.MAV_RESULT_UNSUPPORTED or attempt >= tc.command_retries:
-            self._execute(tr.on_command_failed(kind, RESULT_NAMES.get(result, str(result))), t)
+            failed = ev.CommandFailed(kind, RESULT_NAMES.get(result, str(result)))
+            self._execute(tr.handle(failed, t), t)
         else:
             self._retries.append(_Retry(t + tc.command_timeout_s, kind, attempt + 1))

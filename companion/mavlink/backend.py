@@ -153,7 +153,7 @@ class LinkBackend:
             else None
         )
         self.det_peer = resolve_peer(cfg.detections.peer) if cfg.detections.peer else None
-        self.decoder = Decoder()
+        self.decoder = Decoder(vc.autopilot)
         self.sources = SourceFilter(vc.sysid, vc.compid, cfg.camera.compids)
         self.on_event: OnEvent = lambda e, w: None
         self.drops: Counter[str] = Counter()

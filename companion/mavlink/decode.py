@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from companion import events as ev
+from companion.mavlink.flavours import Flavour, flavour_for, flavour_named, vehicle_mode
 
 CAMERA_TRACKING_STATUS_ACTIVE = 1
 PREARM_CHECK_BIT = 0x10000000  # MAV_SYS_STATUS_PREARM_CHECK
@@ -22,6 +23,13 @@ MAX_LOCAL_M = 1.0e5  # farther from the local origin than any flight (PX4 resets
 MAX_SPEED_M_S = 100.0  # faster than any multicopter or car
 MAX_YAW_RAD = 2.0 * math.pi  # ATTITUDE.yaw is in [-pi, pi]; a little slack for other wrappings
 MAV_COMP_ID_GIMBAL = 154
+FOLLOW_TARGET_POS = 1  # est_capabilities bit 0
+FOLLOW_TARGET_VEL = 2  # est_capabilities bit 1
+GIMBAL_FLAG_YAW_LOCK = 16  # GIMBAL_DEVICE_FLAGS
+GIMBAL_FLAG_YAW_IN_VEHICLE_FRAME = 32
+GIMBAL_FLAG_YAW_IN_EARTH_FRAME = 64
+EKF_POS_HORIZ_ABS = 16  # EKF_STATUS_REPORT flags (ArduPilot: EKF_STATUS_FLAGS)
+EKF_CONST_POS_MODE = 128
 
 # Messages from the autopilot vs. messages from a camera or vision component.
 VEHICLE_TYPES = frozenset(
@@ -80,10 +88,26 @@ def _within(limit: float, *values: float) -> bool:
     return all(math.isfinite(v) and abs(v) <= limit for v in values)
 
 
-class Decoder:
-    """Stateless per message except for the counters of what it dropped and why."""
+def gimbal_yaw_in_earth_frame(flags: int) -> bool:
+    """GIMBAL_DEVICE_FLAGS: gimbal v2 reports yaw in the earth frame with its flag, older
+    gimbals with yaw lock (unless they also say vehicle frame); else relative to the heading."""
+    return bool(flags & GIMBAL_FLAG_YAW_IN_EARTH_FRAME) or (
+        bool(flags & GIMBAL_FLAG_YAW_LOCK) and not flags & GIMBAL_FLAG_YAW_IN_VEHICLE_FRAME
+    )
 
-    def __init__(self) -> None:
+
+def ekf_position_ok(flags: int) -> bool:
+    """ArduPilot's EKF has an absolute horizontal position and is not in constant-position mode."""
+    return bool(flags & EKF_POS_HORIZ_ABS) and not flags & EKF_CONST_POS_MODE
+
+
+class Decoder:
+    """Stateless per message except for the counters of what it dropped and why. The
+    autopilot's flavour decodes its modes: the configured one, or the first that
+    HEARTBEAT.autopilot names."""
+
+    def __init__(self, autopilot: str = "auto") -> None:
+        self.flavour: Flavour | None = None if autopilot == "auto" else flavour_named(autopilot)
         self.counters: Counter[str] = Counter()
         # Looked up once, not by building the method name on every message.
         self._handlers: dict[str, Callable[[Any], ev.Event | None]] = {
@@ -104,7 +128,11 @@ class Decoder:
         return out if out is not _NOT_TRACKING else None
 
     def _heartbeat(self, m: Any) -> ev.Event | None:
-        return ev.Heartbeat(m.autopilot, m.custom_mode, bool(m.base_mode & ARMED_FLAG), m.system_status)
+        if self.flavour is None:
+            self.flavour = flavour_for(m.autopilot)
+            if self.flavour is None:
+                return None  # not an autopilot the app knows (a GCS, a camera on its ids)
+        return ev.Heartbeat(vehicle_mode(self.flavour, m.custom_mode, bool(m.base_mode & ARMED_FLAG)))
 
     def _local_position_ned(self, m: Any) -> ev.Event | None:
         if not (_within(MAX_LOCAL_M, m.x, m.y, m.z) and _within(MAX_SPEED_M_S, m.vx, m.vy, m.vz)):
@@ -126,7 +154,9 @@ class Decoder:
         q = tuple(float(x) for x in m.q)
         if not _finite(*q) or not 0.5 <= sum(x * x for x in q) <= 1.5:  # a unit quaternion, roughly
             return None
-        return ev.GimbalAttitude(m.time_boot_ms * 1e-3, (q[0], q[1], q[2], q[3]), m.flags)
+        return ev.GimbalAttitude(
+            m.time_boot_ms * 1e-3, (q[0], q[1], q[2], q[3]), gimbal_yaw_in_earth_frame(m.flags)
+        )
 
     def _camera_tracking_image_status(self, m: Any) -> ev.Event | None:
         if m.tracking_status != CAMERA_TRACKING_STATUS_ACTIVE:
@@ -148,19 +178,22 @@ class Decoder:
         )
 
     def _follow_target(self, m: Any) -> ev.Event | None:
+        if not m.est_capabilities & FOLLOW_TARGET_POS:
+            return None  # no position estimate: nothing to measure
         if not (abs(m.lat) <= 900_000_000 and abs(m.lon) <= 1_800_000_000):
             return None
         vel = (float(m.vel[0]), float(m.vel[1]), float(m.vel[2]))
-        if m.est_capabilities & 2 and not _finite(vel[0], vel[1]):
+        has_vel = bool(m.est_capabilities & FOLLOW_TARGET_VEL)
+        if has_vel and not _finite(vel[0], vel[1]):
             return None
         cov = (float(m.position_cov[0]), float(m.position_cov[1]), float(m.position_cov[2]))
-        return ev.FollowTarget(m.timestamp, m.est_capabilities, m.lat, m.lon, m.alt, vel, cov)
+        return ev.FollowTarget(m.timestamp, m.lat, m.lon, m.alt, vel if has_vel else None, cov)
 
     def _sys_status(self, m: Any) -> ev.Event | None:
         return ev.ArmReadiness(prearm_ok=bool(m.onboard_control_sensors_health & PREARM_CHECK_BIT))
 
     def _ekf_status_report(self, m: Any) -> ev.Event | None:
-        return ev.ArmReadiness(ekf_flags=m.flags)
+        return ev.ArmReadiness(ekf_position_ok=ekf_position_ok(m.flags))
 
     def _gps_raw_int(self, m: Any) -> ev.Event | None:
         return ev.ArmReadiness(gps_fix_type=m.fix_type)

@@ -1,5 +1,6 @@
 """PX4 and ArduPilot differences, one class each: modes, the commands to change them,
-takeoff altitude and when the vehicle can be armed. Pure.
+takeoff altitude and when the vehicle can be armed; HEARTBEAT.custom_mode decoded into a
+VehicleMode. Pure.
 
 Sources: PX4 `px4_custom_mode.h` (main mode in bits 16-23, sub mode in bits 24-31 of
 HEARTBEAT.custom_mode) and ArduCopter's mode numbers (`ArduCopter/mode.h`); the recordings
@@ -11,16 +12,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from companion.events import ArmReadiness
+from companion import autopilot
+from companion.events import ArmReadiness, VehicleMode
 
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
 MAV_CMD_DO_SET_MODE = 176
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 
-# EKF_STATUS_REPORT flags (ArduPilot: EKF_STATUS_FLAGS)
-EKF_POS_HORIZ_ABS = 16
-EKF_CONST_POS_MODE = 128
 GPS_FIX_3D = 3
 
 
@@ -33,10 +32,8 @@ class ModeCommand:
 
 
 class Px4:
-    name = "px4"
-    offboard_name = "OFFBOARD"
-    # PX4 refuses OFFBOARD unless setpoints already stream (about 1 s, COM_OF_LOSS_T).
-    stream_before_engage_s = 1.0
+    facts = autopilot.PX4
+    name = facts.name
     _MAIN: ClassVar[dict[int, str]] = {
         1: "MANUAL",
         2: "ALTCTL",
@@ -57,8 +54,8 @@ class Px4:
         8: "FOLLOW_TARGET",
         9: "PRECLAND",
     }
-    OFFBOARD = ModeCommand("OFFBOARD", (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0))
-    HOLD = ModeCommand("AUTO.LOITER", (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3))
+    OFFBOARD = ModeCommand(facts.offboard_mode, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0))
+    HOLD = ModeCommand(facts.hold_mode, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3))
 
     @staticmethod
     def main_sub(custom_mode: int) -> tuple[int, int]:
@@ -86,9 +83,8 @@ class Px4:
 
 
 class ArduPilot:
-    name = "ardupilot"
-    offboard_name = "GUIDED"
-    stream_before_engage_s = 0.0
+    facts = autopilot.ARDUPILOT
+    name = facts.name
     _MODES: ClassVar[dict[int, str]] = {
         0: "STABILIZE",
         1: "ACRO",
@@ -110,8 +106,8 @@ class ArduPilot:
         20: "GUIDED_NOGPS",
         21: "SMART_RTL",
     }
-    OFFBOARD = ModeCommand("GUIDED", (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 0))
-    HOLD = ModeCommand("BRAKE", (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 17, 0))
+    OFFBOARD = ModeCommand(facts.offboard_mode, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 0))
+    HOLD = ModeCommand(facts.hold_mode, (MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 17, 0))
 
     def mode_name(self, custom_mode: int) -> str:
         return self._MODES.get(custom_mode, f"MODE{custom_mode}")
@@ -124,16 +120,21 @@ class ArduPilot:
         return height_m
 
     def arm_blocker(self, r: ArmReadiness) -> str | None:
-        if r.ekf_flags is None or r.gps_fix_type is None:
+        if r.ekf_position_ok is None or r.gps_fix_type is None:
             return "no EKF_STATUS_REPORT or GPS_RAW_INT yet"
         if r.gps_fix_type < GPS_FIX_3D:
             return f"GPS fix type {r.gps_fix_type} < 3"
-        if not r.ekf_flags & EKF_POS_HORIZ_ABS or r.ekf_flags & EKF_CONST_POS_MODE:
-            return f"EKF has no absolute horizontal position (flags 0x{r.ekf_flags:x})"
+        if not r.ekf_position_ok:
+            return "EKF has no absolute horizontal position (EKF_STATUS_REPORT)"
         return None
 
 
 Flavour = Px4 | ArduPilot
+
+
+def vehicle_mode(flavour: Flavour, custom_mode: int, armed: bool) -> VehicleMode:
+    """HEARTBEAT.custom_mode decoded in the flavour's layout."""
+    return VehicleMode(flavour.name, flavour.mode_name(custom_mode), flavour.is_offboard(custom_mode), armed)
 
 
 def flavour_for(autopilot: int) -> Flavour | None:

@@ -11,19 +11,14 @@ unsigned, wrongly signed and replayed packets (rx_bad_signature).
 
 from __future__ import annotations
 
-import os
-
-os.environ["MAVLINK20"] = "1"  # before pymavlink is imported anywhere
-
 from collections.abc import Callable
 from typing import Any
-
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # common + EKF_STATUS_REPORT
 
 from companion.mavlink import signing
 from companion.mavlink.tlog import TlogWriter
 from companion.mavlink.transport import Address, Transport, open_transport
 from companion.mavlink.url import Endpoint
+from companion.mavlink.wire import mavlink2
 
 MAVLINK2_MAGIC = 0xFD
 MAX_SOURCES = 32  # parsers kept per link; a flood of new addresses cannot exhaust memory

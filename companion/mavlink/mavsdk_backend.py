@@ -39,11 +39,8 @@ from companion.actions import GimbalPoint, NamedValues, Setpoint
 from companion.config import Config
 from companion.mavlink.backend import LinkBackend, OnEvent
 from companion.mavlink.flavours import MAV_CMD_DO_SET_MODE, Flavour
-from companion.mavlink.pymavlink_backend import (
-    GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME,
-    MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
-    RESULT_NAMES,
-)
+from companion.mavlink.pymavlink_backend import MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE
+from companion.mavlink.wire import GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME, RESULT_NAMES
 
 DISCOVERY_TIMEOUT_S = 3600.0  # WAIT_VEHICLE shows the wait; the user stops it with Ctrl-C
 

@@ -14,10 +14,14 @@ from companion.actions import GimbalPoint, NamedValues, Setpoint
 from companion.config import Config
 from companion.mavlink.backend import LinkBackend, OnEvent
 from companion.mavlink.flavours import MAV_CMD_DO_SET_MODE, Flavour
-from companion.mavlink.link import mavlink2
+from companion.mavlink.wire import (
+    GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME,
+    MAV_FRAME_BODY_NED,
+    RESULT_NAMES,
+    TYPE_MASK_VEL_YAWRATE,
+    mavlink2,
+)
 
-MAV_FRAME_BODY_NED = 8
-TYPE_MASK_VEL_YAWRATE = 0x05C7
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_ACTIVE = 4
@@ -25,16 +29,6 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE = 1001
-GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME = 32
-RESULT_NAMES = {
-    0: "ACCEPTED",
-    1: "TEMPORARILY_REJECTED",
-    2: "DENIED",
-    3: "UNSUPPORTED",
-    4: "FAILED",
-    5: "IN_PROGRESS",
-    6: "CANCELLED",
-}
 
 
 def stream_intervals(cfg: Config) -> dict[int, float]:

@@ -1,0 +1,33 @@
+"""The app's one hold on pymavlink's dialect: MAVLink 2 chosen before pymavlink loads, and the
+values the app puts on the wire that pymavlink names (or that are the app's own choice).
+
+Import ``mavlink2`` and ``mavutil`` from here, never pymavlink directly: mavutil reads the
+MAVLINK20 environment variable once, when it is first imported.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["MAVLINK20"] = "1"
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+MAV_FRAME_BODY_NED = mavlink2.MAV_FRAME_BODY_NED
+# SET_POSITION_TARGET_LOCAL_NED: velocity and yaw rate only (position, acceleration, yaw ignored).
+TYPE_MASK_VEL_YAWRATE = 0x05C7
+GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME = mavlink2.GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME
+_RESULTS = mavlink2.enums["MAV_RESULT"]
+_END = mavlink2.MAV_RESULT_ENUM_END
+RESULT_NAMES = {k: e.name.removeprefix("MAV_RESULT_") for k, e in _RESULTS.items() if k != _END}
+RESULT_NAMES[6] = "CANCELLED"  # MAVLink's, newer than this pymavlink's dialect
+
+__all__ = [
+    "GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME",
+    "MAV_FRAME_BODY_NED",
+    "RESULT_NAMES",
+    "TYPE_MASK_VEL_YAWRATE",
+    "mavlink2",
+    "mavutil",
+]

@@ -1,0 +1,170 @@
+"""One control step: the target's estimate -> the law -> the limits -> altitude hold -> the
+setpoint. Pure: the mode comes from the mode machine, the state from the caller.
+
+Both sides are taken at the time the setpoint acts: the estimate is predicted there
+(tracker.prediction_lead_s), so the vehicle's position is led by its velocity too. In SEARCH
+the law flies against the car driven on (companion.control.search), and the nose sweeps.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from companion import events as ev
+from companion.actions import Action, Notice, Setpoint
+from companion.config import Config
+from companion.control import CameraView, law, limits, make_controller, search
+from companion.control.controller import Controller, ControlOutput
+from companion.estimation.estimator import Estimate
+from companion.tracking.counters import TrackerCounters
+from companion.tracking.modes import Mode, Search
+from companion.values import OwnMotion, TargetState, VehiclePose
+
+SEARCH_YAW_GAIN_1_S = 2.0  # the swept nose is steered at this gain (the paper's k2)
+
+
+@dataclass(frozen=True, slots=True)
+class Step:
+    """What one step flew: the setpoint, the vehicle as the law saw it, the target it flew
+    against (None: none, zero velocity) and where a taken gimbal looks."""
+
+    setpoint: Setpoint
+    own: OwnMotion
+    target: TargetState | None
+    look: TargetState | None
+
+
+class ControlStep:
+    """The configured law with its limits and altitude hold, for one vehicle."""
+
+    def __init__(self, cfg: Config, autopilot: str | None, counters: TrackerCounters) -> None:
+        self.cfg = cfg
+        self.counters = counters
+        self.controller = self._controller(autopilot)
+        self.approach = limits.ApproachGate(cfg.law, cfg.limits)
+        self.prev_cmd: limits.Command | None = None
+        self.prev_yaw = 0.0
+        self.mode_before_step = Mode.WAIT_TARGET
+        self.law_can_fall_back = False  # the law reported a fall-back state (ControlOutput.fallback)
+
+    def _controller(self, autopilot: str | None) -> Controller:
+        """The configured law, for the autopilot as far as it is known (and the fixed camera's
+        view, which the predictive law keeps the car in)."""
+        cfg, cam = self.cfg, self.cfg.camera
+        view = None
+        if cfg.tracker.gimbal == "fixed":
+            view = CameraView(math.radians(cam.tilt_deg), math.radians(cam.vfov_deg), cfg.vehicle.altitude_m)
+        return make_controller(cfg.law_name, cfg.law, cfg.limits, autopilot, cfg.predictive, view)
+
+    def for_autopilot(self, autopilot: str) -> None:
+        """The autopilot is known: the predictive law models its loop."""
+        self.controller = self._controller(autopilot)
+
+    def step(
+        self,
+        mode: Mode,
+        est: Estimate | None,
+        search_: Search | None,
+        lp: ev.LocalPosition,
+        pose: VehiclePose,
+        dt_s: float,
+        height_m: float,
+    ) -> tuple[Step, list[Action]]:
+        """The setpoint for this state, in mode, with what the law reported."""
+        lead_s = self.cfg.tracker.prediction_lead_s
+        own = OwnMotion(
+            pose.north_m + lp.vn_m_s * lead_s,
+            pose.east_m + lp.ve_m_s * lead_s,
+            pose.yaw_rad,
+            lp.vn_m_s,
+            lp.ve_m_s,
+        )
+        if mode == Mode.TRACK and self.mode_before_step != Mode.TRACK:
+            self.controller.reset()  # (re)acquired: no shaping state from before the gap
+        self.mode_before_step = mode
+        target = est.target if est is not None else None
+        if target is not None and est is not None and not est.heading_valid and self.controller.needs_course:
+            target = replace(target, speed=0.0, yaw_rate=0.0)  # no course to follow yet
+        goal = None
+        if mode == Mode.SEARCH and search_ is not None:
+            goal = _search_goal(search_, lp.t_s)
+            target = goal.centre
+        ctl, cmd, out = self._law(own, target, est, dt_s)
+        if goal is not None and ctl is not None:
+            cmd = replace(
+                cmd,
+                yaw_rate=SEARCH_YAW_GAIN_1_S
+                * law.wrap_pi(self._sweep(goal, pose, search_, lp.t_s) - pose.yaw_rad),
+            )
+        cmd = limits.apply(
+            cmd,
+            self.prev_cmd,
+            dt_s,
+            law.wrap_pi(pose.yaw_rad - self.prev_yaw),
+            ctl.bearing_body_rad if ctl else 0.0,
+            ctl.distance_m if ctl else math.inf,
+            self.cfg.limits,
+            self.approach.envelope(own.north, own.east, target),
+        )
+        self.prev_cmd, self.prev_yaw = cmd, pose.yaw_rad
+        vz = self._altitude_hold(height_m, mode)
+        look = target if goal is None else self._search_look(goal, pose, search_, lp.t_s)
+        sp = Setpoint(cmd.vx, cmd.vy, vz, cmd.yaw_rate, lp.time_boot_ms)
+        return Step(sp, own, target, look), out
+
+    def _law(
+        self, own: OwnMotion, target: TargetState | None, est: Estimate | None, dt_s: float
+    ) -> tuple[ControlOutput | None, limits.Command, list[Action]]:
+        """The law's command (zero without a target or when the law refuses the input), and
+        its fall-back said once."""
+        if target is None:
+            return None, limits.ZERO, []
+        period_s = 1.0 / self.cfg.tracker.setpoint_rate_hz
+        try:
+            cov = est.cov if est is not None else None
+            ctl = self.controller.step(own, target, dt_s if dt_s > 0.0 else period_s, cov)
+        except ValueError:
+            self.counters.law_errors += 1
+            return None, limits.ZERO, []
+        out: list[Action] = []
+        if ctl.fallback is not None:
+            self.law_can_fall_back = True
+            if ctl.fallback:
+                self.counters.law_fallbacks += 1
+                if self.counters.law_fallbacks == 1:
+                    out.append(Notice(f"{self.controller.name}: {ctl.fallback}; paper's law for that step "
+                                      "(counted as NAMED_VALUE_FLOAT fallbacks)", 4))  # fmt: skip
+        return ctl, limits.Command(ctl.vx, ctl.vy, ctl.yaw_rate), out
+
+    def _altitude_hold(self, height_m: float, mode: Mode) -> float:
+        """vz toward the configured height (and the search's climb), bounded."""
+        vc = self.cfg.vehicle
+        climb_m = self.cfg.tracker.search_climb_m if mode == Mode.SEARCH else 0.0
+        vz = -vc.altitude_gain_1_s * (vc.altitude_m + climb_m - height_m)
+        return min(max(vz, -vc.max_climb_m_s), vc.max_climb_m_s)
+
+    def _sweep(self, goal: search.SearchGoal, pose: VehiclePose, s: Search | None, t_s: float) -> float:
+        """Where the search's sweep points now (NED bearing, rad)."""
+        assert s is not None
+        cam, lp = self.cfg.camera, self.cfg.limits
+        return search.sweep_bearing(
+            goal, pose.north_m, pose.east_m, math.radians(cam.hfov_deg), lp.max_yaw_rate_rad_s,
+            t_s - s.start_t_s,
+        )  # fmt: skip
+
+    def _search_look(
+        self, goal: search.SearchGoal, pose: VehiclePose, s: Search | None, t_s: float
+    ) -> TargetState:
+        """Where a taken gimbal looks in SEARCH: along the nose's sweep, at the goal's range."""
+        centre = goal.centre
+        d = math.hypot(centre.north - pose.north_m, centre.east - pose.east_m)
+        b = self._sweep(goal, pose, s, t_s)
+        return replace(centre, north=pose.north_m + d * math.cos(b), east=pose.east_m + d * math.sin(b))
+
+
+def _search_goal(s: Search, t_s: float) -> search.SearchGoal:
+    """SEARCH: the car driven on from where it was last seen (companion.control.search)."""
+    seen = s.seen
+    last = seen.target if seen.heading_valid else replace(seen.target, speed=0.0, yaw_rate=0.0)
+    return search.search_goal(last, seen.cov, t_s - seen.t_s)

@@ -1,0 +1,147 @@
+"""Detections into the estimator: dated, placed against the vehicle as it was, checked. Pure.
+
+An image point needs the camera's attitude and the vehicle's pose at the frame's capture
+time; a geodetic fix needs home. Each detection becomes a Measurement
+(companion.estimation.detections), is checked for range and speed
+(companion.estimation.plausibility), and what passes goes to the estimator; each drop is
+counted by its reason.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+from companion import events as ev
+from companion.config import Config
+from companion.estimation import detections, plausibility
+from companion.estimation.estimator import TargetSource
+from companion.tracking.counters import TrackerCounters
+from companion.values import Measurement, VehiclePose
+
+POSE_HISTORY_S = 2.0  # vehicle poses kept to look up the pose at a detection's capture time
+GIMBAL_TIME_MAX_AGE_S = 0.5  # a gimbal attitude older than this does not date a detection
+GIMBAL_TIME_AHEAD_S = 0.1  # a frame may be stamped a step before the state that follows it
+
+Detection = ev.ImageDetection | ev.GeoDetection | ev.FollowTarget
+
+
+@dataclass(slots=True)
+class _Pose:
+    t_s: float
+    pose: VehiclePose
+
+
+class DetectionIntake:
+    """The vehicle's recent poses, the gimbal's attitude and home: what a detection is read against."""
+
+    def __init__(self, cfg: Config, est: TargetSource, counters: TrackerCounters) -> None:
+        self.cfg = cfg
+        self.est = est
+        self.counters = counters
+        self.poses: deque[_Pose] = deque()
+        self.gimbal: ev.GimbalAttitude | None = None
+        self.home: ev.HomePosition | None = None
+        self.geo_home: detections.Home | None = None  # the same home, as geo detections take it
+
+    def home_down_m(self) -> float:
+        return self.home.down_m if self.home is not None else 0.0
+
+    def set_home(self, h: ev.HomePosition) -> None:
+        self.home = h
+        self.geo_home = detections.Home(h.lat_deg, h.lon_deg, h.alt_m, h.north_m, h.east_m, h.down_m)
+
+    def add_pose(self, t_s: float, pose: VehiclePose) -> None:
+        self.poses.append(_Pose(t_s, pose))
+        while self.poses and self.poses[0].t_s < t_s - POSE_HISTORY_S:
+            self.poses.popleft()
+
+    def _pose_at(self, t_s: float) -> VehiclePose | None:
+        if not self.poses:
+            return None
+        return min(self.poses, key=lambda p: abs(p.t_s - t_s)).pose
+
+    def _capture_time(self, vehicle_t_s: float) -> float:
+        """CAMERA_TRACKING_* have no time field: the gimbal attitude sent with the frame has
+        (GIMBAL_DEVICE_ATTITUDE_STATUS.time_boot_ms); without a recent one, vehicle time
+        minus the configured latency."""
+        g = self.gimbal
+        if g is not None and -GIMBAL_TIME_AHEAD_S <= vehicle_t_s - g.t_s <= GIMBAL_TIME_MAX_AGE_S:
+            return g.t_s
+        return vehicle_t_s - self.cfg.camera.latency_s
+
+    def on_detection(self, det: Detection, vehicle_t_s: float | None) -> None:
+        """A detection from an allowed camera/vision component: to a measurement, to the filter."""
+        if vehicle_t_s is None:
+            self.counters.detections_dropped += 1
+            return
+        m, pose = self._measure(det, vehicle_t_s)
+        if m is not None and pose is None:  # a geodetic detection: the vehicle where it was then
+            pose = self._pose_at(m.t_s)
+        if m is None or pose is None:  # nothing measured, or no vehicle position to range it from
+            self.counters.detections_dropped += 1
+            return
+        # A copy or an older detection is the estimator's to drop (out_of_order): no prediction
+        # for it (a storm of copies would cost one each).
+        track_s = self.est.track_time_s
+        track = self.est.estimate(m.t_s) if track_s is not None and m.t_s > track_s else None
+        max_range_m = self._max_range_m(pose, image=isinstance(det, ev.ImageDetection))
+        max_speed = self.cfg.detections.max_target_speed_m_s
+        why = plausibility.implausible(m, (pose.north_m, pose.east_m), max_range_m, track, max_speed)
+        if why == plausibility.OUT_OF_RANGE:
+            self.counters.detections_out_of_range += 1
+        elif why == plausibility.TOO_FAST:
+            self.counters.detections_too_fast += 1
+        else:
+            self.counters.detections += 1
+            result = self.est.update(m)
+            self.counters.estimator[result] = self.counters.estimator.get(result, 0) + 1
+
+    def _measure(self, det: Detection, vehicle_t_s: float) -> tuple[Measurement | None, VehiclePose | None]:
+        """The detection as a measurement, and for an image the pose it was taken from."""
+        cam = self.cfg.camera
+        if isinstance(det, ev.ImageDetection):
+            t_s = self._capture_time(vehicle_t_s)
+            pose = self._pose_at(t_s)
+            if pose is None:
+                return None, None
+            if self.gimbal is not None:
+                r = detections.camera_to_ned_gimbal(
+                    self.gimbal.q, self.gimbal.yaw_in_earth_frame, pose.yaw_rad
+                )
+            else:
+                r = detections.camera_to_ned_fixed(pose, cam)
+            m = detections.image_point_to_measurement(
+                t_s, det.point_x, det.point_y, r, pose, cam, self.home_down_m()
+            )
+            return m, pose
+        home = self.geo_home
+        if home is None:
+            return None, None
+        if isinstance(det, ev.GeoDetection):
+            m = detections.geo_to_measurement(
+                self._capture_time(vehicle_t_s), det.lat_e7, det.lon_e7, det.alt_m, det.h_acc_m,
+                det.vel_ned_m_s, det.vel_acc_m_s, home, cam,
+            )  # fmt: skip
+            return m, None
+        t_s = detections.follow_target_time(det.timestamp_ms, vehicle_t_s, cam.latency_s)
+        m = detections.follow_target_to_measurement(
+            t_s, det.lat_e7, det.lon_e7, det.alt_m, det.vel_ned_m_s, det.position_cov, home, cam
+        )
+        return m, None
+
+    def _max_range_m(self, pose: VehiclePose, image: bool) -> float:
+        """detections.max_range_m, or for an image detection from the camera model at the height
+        flown (at least the configured altitude; a gimbal that moves, ours or one that reports
+        its attitude, can look up to plausibility.MIN_DEPRESSION_DEG below the horizon). A geo
+        or FOLLOW_TARGET fix has no camera range: its own accuracy and the target's possible
+        speed check it (plausibility.TOO_FAST), so a far vehicle can find the car again."""
+        cfg = self.cfg
+        if cfg.detections.max_range_m > 0.0:
+            return cfg.detections.max_range_m
+        if not image:
+            return math.inf
+        height_m = max(cfg.vehicle.altitude_m, self.home_down_m() - pose.down_m)
+        gimbal_moves = cfg.tracker.gimbal == "track" or self.gimbal is not None
+        return plausibility.default_max_range_m(cfg.camera, height_m, gimbal_moves, cfg.limits.max_accel_m_s2)
