@@ -14,6 +14,7 @@ WORKDIR /src
 COPY pyproject.toml README.md ./
 COPY companion ./companion
 COPY sim_bridge ./sim_bridge
+COPY strict_toml ./strict_toml
 # A venv (not the system pip) so the same steps work on python:3.12-slim and on Debian's
 # python3, whose system pip refuses to install (PEP 668).
 RUN python3 -m venv /opt/venv \

@@ -13,10 +13,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sim_bridge.models.camera import CAMERA_SOURCES, Camera
 from sim_bridge.models.target import Segment, TargetModel
 from sim_bridge.models.vehicle import AirframeLimits, Vehicle, VehicleState
+from strict_toml import Table, TomlError
 
-CAMERA_SOURCES = ("image", "geo", "follow_target")
 EVENT_KINDS = ("link_drop", "pilot_takeover", "plant_freeze", "target_jump")
 
 
@@ -49,23 +50,6 @@ class Home:
     lat_deg: float = 47.397742
     lon_deg: float = 8.545594
     alt_m: float = 488.0  # AMSL
-
-
-@dataclass(frozen=True, slots=True)
-class Camera:
-    source: str = "image"
-    rate_hz: float = 15.0
-    latency_s: float = 0.05
-    noise_px: float = 2.0
-    noise_m: float = 0.5
-    dropout: float = 0.0
-    false_rate: float = 0.0
-    width_px: int = 1280
-    height_px: int = 720
-    hfov_deg: float = 80.0
-    vfov_deg: float = 50.0
-    pan_deg: float = 0.0
-    tilt_deg: float = 45.0  # down from the horizon
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,102 +86,27 @@ class Scenario:
         return Vehicle(state, v.limits, self.seed)
 
 
-class _Table:
-    """Reads one TOML table, checking every key's type and range, and that none is unknown."""
-
-    def __init__(self, data: Any, where: str) -> None:
-        if not isinstance(data, dict):
-            raise ScenarioError(f"{where}: must be a table")
-        self.data = data
-        self.where = where
-        self.used: set[str] = set()
-
-    def _key(self, key: str) -> str:
-        return f"{self.where}.{key}" if self.where else key
-
-    def number(
-        self, key: str, default: float | None = None, lo: float = -math.inf, hi: float = math.inf
-    ) -> float:
-        self.used.add(key)
-        if key not in self.data:
-            if default is None:
-                raise ScenarioError(f"{self._key(key)}: missing (a number is required)")
-            return default
-        v = self.data[key]
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise ScenarioError(f"{self._key(key)}: {v!r} is not a number")
-        v = float(v)
-        if not math.isfinite(v) or not lo <= v <= hi:
-            raise ScenarioError(f"{self._key(key)}: {v!r} is out of range [{lo}, {hi}]")
-        return v
-
-    def optional_number(self, key: str, lo: float = -math.inf, hi: float = math.inf) -> float | None:
-        """A number if the key is there, else None."""
-        if key not in self.data:
-            self.used.add(key)
-            return None
-        return self.number(key, 0.0, lo, hi)
-
-    def integer(self, key: str, default: int, lo: int = 0, hi: int = 2**31) -> int:
-        self.used.add(key)
-        v = self.data.get(key, default)
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise ScenarioError(f"{self._key(key)}: {v!r} is not an integer")
-        if not lo <= v <= hi:
-            raise ScenarioError(f"{self._key(key)}: {v!r} is out of range [{lo}, {hi}]")
-        return v
-
-    def string(self, key: str, default: str | None = None, allowed: tuple[str, ...] = ()) -> str:
-        self.used.add(key)
-        if key not in self.data:
-            if default is None:
-                raise ScenarioError(f"{self._key(key)}: missing (a string is required)")
-            return default
-        v = self.data[key]
-        if not isinstance(v, str):
-            raise ScenarioError(f"{self._key(key)}: {v!r} is not a string")
-        if allowed and v not in allowed:
-            raise ScenarioError(f"{self._key(key)}: {v!r} is not one of {', '.join(allowed)}")
-        return v
-
-    def boolean(self, key: str, default: bool) -> bool:
-        self.used.add(key)
-        v = self.data.get(key, default)
-        if not isinstance(v, bool):
-            raise ScenarioError(f"{self._key(key)}: {v!r} is not true or false")
-        return v
-
-    def sub(self, key: str, required: bool = False) -> _Table:
-        self.used.add(key)
-        if key not in self.data:
-            if required:
-                raise ScenarioError(f"{self._key(key)}: missing table")
-            return _Table({}, self._key(key))
-        return _Table(self.data[key], self._key(key))
-
-    def array(self, key: str) -> list[_Table]:
-        self.used.add(key)
-        items = self.data.get(key, [])
-        if not isinstance(items, list):
-            raise ScenarioError(f"{self._key(key)}: must be an array of tables")
-        return [_Table(item, f"{self._key(key)}[{i}]") for i, item in enumerate(items)]
-
-    def done(self) -> None:
-        unknown = sorted(set(self.data) - self.used)
-        if unknown:
-            raise ScenarioError(f"{self._key(unknown[0])}: unknown key")
+def _describe(e: TomlError) -> str:
+    """A TomlError in this file's words: the key's path, then what is wrong with it."""
+    a, v = e.allowed, e.value
+    if e.problem == "unknown":
+        return f"{e.path}: unknown key"
+    if a.kind in ("table", "tables"):
+        if e.problem == "missing":
+            return f"{e.path}: missing table"
+        return f"{e.path}: must be {'a table' if a.kind == 'table' else 'an array of tables'}"
+    what = {"number": "a number", "integer": "an integer", "string": "a string"}.get(a.kind, "true or false")
+    if e.problem == "missing":
+        return f"{e.path}: missing ({what} is required)"
+    if e.problem == "type":
+        return f"{e.path}: {v!r} is not {what}"
+    if a.choices:
+        return f"{e.path}: {v!r} is not one of {', '.join(a.choices)}"
+    return f"{e.path}: {v!r} is out of range [{a.lo}, {a.hi}]"
 
 
-def parse_scenario(data: dict[str, Any]) -> Scenario:
-    """Build a Scenario from a parsed TOML document."""
-    top = _Table(data, "")
-    name = top.string("name")
-    description = top.string("description", "")
-    duration_s = top.number("duration_s", lo=0.1, hi=86400.0)
-    settle_s = top.number("settle_s", 0.0, lo=0.0, hi=duration_s)
-    seed = top.integer("seed", 0)
-
-    tv = top.sub("vehicle")
+def _vehicle(top: Table) -> VehicleStart:
+    tv = top.table("vehicle")
     yaw_rate_deg = tv.optional_number("max_yaw_rate_deg", 1.0, 720.0)
     limits = AirframeLimits(
         max_speed=tv.optional_number("max_speed", 0.1, 100.0),
@@ -213,20 +122,24 @@ def parse_scenario(data: dict[str, Any]) -> Scenario:
         limits=limits,
     )
     tv.done()
+    return vehicle
 
-    tt = top.sub("target", required=True)
-    segments = []
-    for ts in tt.array("segment"):
-        segments.append(
-            Segment(
-                duration_s=ts.number("duration_s", lo=0.0, hi=86400.0),
-                speed=ts.number("speed", lo=0.0, hi=60.0),
-                yaw_rate=math.radians(ts.number("yaw_rate_deg", 0.0, -360.0, 360.0)),
-                accel=ts.number("accel", 0.0, 0.0, 20.0),
-                visible=ts.boolean("visible", True),
-            )
-        )
-        ts.done()
+
+def _segment(ts: Table) -> Segment:
+    segment = Segment(
+        duration_s=ts.number("duration_s", lo=0.0, hi=86400.0),
+        speed=ts.number("speed", lo=0.0, hi=60.0),
+        yaw_rate=math.radians(ts.number("yaw_rate_deg", 0.0, -360.0, 360.0)),
+        accel=ts.number("accel", 0.0, 0.0, 20.0),
+        visible=ts.boolean("visible", True),
+    )
+    ts.done()
+    return segment
+
+
+def _target(top: Table) -> TargetStart:
+    tt = top.table("target", required=True)
+    segments = tuple(_segment(ts) for ts in tt.tables("segment"))
     if not segments:
         raise ScenarioError("target.segment: at least one [[target.segment]] is required")
     speed0 = tt.number("speed", -1.0, lo=-1.0, hi=60.0)
@@ -235,15 +148,14 @@ def parse_scenario(data: dict[str, Any]) -> Scenario:
         east=tt.number("east", 0.0),
         heading_deg=tt.number("heading_deg", 0.0, -360.0, 360.0),
         speed=None if speed0 < 0.0 else speed0,
-        segments=tuple(segments),
+        segments=segments,
     )
     tt.done()
+    return target
 
-    tm = top.sub("metrics")
-    R = tm.number("R", 10.0, 0.1, 1000.0)
-    tm.done()
 
-    th = top.sub("home")
+def _home(top: Table) -> Home:
+    th = top.table("home")
     hd = Home()  # a slots dataclass: its class attributes are descriptors, not the defaults
     home = Home(
         lat_deg=th.number("lat_deg", hd.lat_deg, -90.0, 90.0),
@@ -251,8 +163,11 @@ def parse_scenario(data: dict[str, Any]) -> Scenario:
         alt_m=th.number("alt_m", hd.alt_m, -500.0, 9000.0),
     )
     th.done()
+    return home
 
-    tc = top.sub("camera")
+
+def _camera(top: Table) -> Camera:
+    tc = top.table("camera")
     cd = Camera()
     camera = Camera(
         source=tc.string("source", cd.source, CAMERA_SOURCES),
@@ -270,20 +185,35 @@ def parse_scenario(data: dict[str, Any]) -> Scenario:
         tilt_deg=tc.number("tilt_deg", cd.tilt_deg, -90.0, 90.0),
     )
     tc.done()
+    return camera
 
-    events = []
-    for te in top.array("event"):
-        event = Event(
-            at_s=te.number("at_s", lo=0.0, hi=duration_s),
-            kind=te.string("kind", allowed=EVENT_KINDS),
-            duration_s=te.number("duration_s", 0.0, 0.0, 86400.0),
-            forward_m=te.number("forward_m", 0.0, -1000.0, 1000.0),
-            right_m=te.number("right_m", 0.0, -1000.0, 1000.0),
-        )
-        if event.kind != "target_jump" and (event.forward_m or event.right_m):
-            raise ScenarioError(f"{te.where}: forward_m and right_m are for kind = \"target_jump\" only")
-        events.append(event)
-        te.done()
+
+def _event(te: Table, duration_s: float) -> Event:
+    event = Event(
+        at_s=te.number("at_s", lo=0.0, hi=duration_s),
+        kind=te.string("kind", choices=EVENT_KINDS),
+        duration_s=te.number("duration_s", 0.0, 0.0, 86400.0),
+        forward_m=te.number("forward_m", 0.0, -1000.0, 1000.0),
+        right_m=te.number("right_m", 0.0, -1000.0, 1000.0),
+    )
+    if event.kind != "target_jump" and (event.forward_m or event.right_m):
+        raise ScenarioError(f"{te.path}: forward_m and right_m are for kind = \"target_jump\" only")
+    te.done()
+    return event
+
+
+def _scenario(top: Table) -> Scenario:
+    name = top.string("name")
+    description = top.string("description", "")
+    duration_s = top.number("duration_s", lo=0.1, hi=86400.0)
+    settle_s = top.number("settle_s", 0.0, lo=0.0, hi=duration_s)
+    seed = top.integer("seed", 0, 0, 2**31)
+    vehicle, target = _vehicle(top), _target(top)
+    tm = top.table("metrics")
+    R = tm.number("R", 10.0, 0.1, 1000.0)
+    tm.done()
+    home, camera = _home(top), _camera(top)
+    events = [_event(te, duration_s) for te in top.tables("event")]
     top.done()
     return Scenario(
         name=name,
@@ -298,6 +228,14 @@ def parse_scenario(data: dict[str, Any]) -> Scenario:
         camera=camera,
         events=tuple(sorted(events, key=lambda e: e.at_s)),
     )
+
+
+def parse_scenario(data: dict[str, Any]) -> Scenario:
+    """Build a Scenario from a parsed TOML document; ScenarioError naming the key."""
+    try:
+        return _scenario(Table(data))
+    except TomlError as exc:
+        raise ScenarioError(_describe(exc)) from None
 
 
 def scenario_dirs() -> list[Path]:

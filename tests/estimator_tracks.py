@@ -22,11 +22,10 @@ import numpy as np
 from companion.estimation import detections as app_detections
 from companion.estimation.estimator import EstimatorParams, TargetEstimator
 from companion.values import CameraConfig, Measurement, VehiclePose
-from sim_bridge.models.camera import project
+from sim_bridge.models.camera import Camera, project
 from sim_bridge.models.gimbal import GimbalPose
 from sim_bridge.models.target import Segment, TargetModel, TargetTruth, sample_track
 from sim_bridge.models.vehicle import VehicleState
-from sim_bridge.scenario import Camera
 
 RATE_HZ = 15.0
 DT_S = 1.0 / RATE_HZ

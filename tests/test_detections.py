@@ -10,10 +10,9 @@ import pytest
 
 from companion.estimation import detections as det
 from companion.values import CameraConfig
-from sim_bridge.models.camera import project
+from sim_bridge.models.camera import Camera, project
 from sim_bridge.models.gimbal import GimbalPose, camera_to_ned, quaternion
 from sim_bridge.models.vehicle import VehicleState
-from sim_bridge.scenario import Camera
 
 CAM = CameraConfig()
 SIM_CAM = Camera()  # same intrinsics as CameraConfig's defaults

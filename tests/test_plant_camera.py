@@ -14,11 +14,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sim_bridge import Plant, PlantConfig, load_scenario
 from sim_bridge.autopilot.timing import PX4_SIH
-from sim_bridge.models.camera import CameraModel, in_view, project
+from sim_bridge.models.camera import Camera, CameraModel, in_view, project
 from sim_bridge.models.gimbal import Gimbal, GimbalPose
 from sim_bridge.models.target import TargetTruth
 from sim_bridge.models.vehicle import VehicleState
-from sim_bridge.scenario import Camera
 
 CAM = Camera()
 LEVEL = VehicleState(north=0.0, east=0.0, down=-10.0)

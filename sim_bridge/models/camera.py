@@ -24,11 +24,30 @@ import numpy as np
 from sim_bridge.models.gimbal import GimbalPose, camera_to_ned
 from sim_bridge.models.target import TargetTruth
 from sim_bridge.models.vehicle import VehicleState
-from sim_bridge.scenario import Camera
 
 FALSE_HIT_MIN_M = 15.0  # a false geo/beacon hit lands this far or more from the truth
 FALSE_HIT_MAX_M = 40.0
 VELOCITY_NOISE_PER_M = 0.5  # (m/s) of velocity noise per m of position noise
+CAMERA_SOURCES = ("image", "geo", "follow_target")
+
+
+@dataclass(frozen=True, slots=True)
+class Camera:
+    """The scenario's [camera]: the detector's source, rate, delay and errors, and the pinhole."""
+
+    source: str = "image"
+    rate_hz: float = 15.0
+    latency_s: float = 0.05
+    noise_px: float = 2.0
+    noise_m: float = 0.5
+    dropout: float = 0.0
+    false_rate: float = 0.0
+    width_px: int = 1280
+    height_px: int = 720
+    hfov_deg: float = 80.0
+    vfov_deg: float = 50.0
+    pan_deg: float = 0.0
+    tilt_deg: float = 45.0  # down from the horizon
 
 
 @dataclass(frozen=True, slots=True)
