@@ -10,8 +10,7 @@ here is the same check with the signature compared first; pymavlink has no optio
 hence the replacement. sim_bridge.signing is the plant's copy (the plant never imports the app
 and the app does not depend on the simulator).
 
-Keys: 32 bytes, as 64 hex digits or in a file (64 hex digits, or 32 raw bytes). Timestamps:
-10 us since 2015-01-01 00:00 UTC.
+Keys: 32 bytes, read by companion.signing_key. Timestamps: 10 us since 2015-01-01 00:00 UTC.
 """
 
 from __future__ import annotations
@@ -21,31 +20,12 @@ import hmac
 import struct
 import time
 import types
-from pathlib import Path
 from typing import Any
 
 EPOCH_2015_S = 1420070400  # 2015-01-01T00:00:00Z, the signing epoch
-KEY_LEN = 32
 RADIO_STATUS_ID = 109  # SiK radios inject it unsigned; the MAVLink signing guide allows it
 NEW_STREAM_SLACK = 6_000_000  # a new stream may be up to 60 s behind our clock (pymavlink's rule)
 _TIMESTAMP = struct.Struct("<IH")
-
-
-def load_key(text: str) -> bytes:
-    """The key from 64 hex digits or a key file; ValueError (never echoing the key) if not."""
-    t = text.strip()
-    if len(t) == 2 * KEY_LEN and all(c in "0123456789abcdefABCDEF" for c in t):
-        return bytes.fromhex(t)
-    p = Path(t)
-    if not p.is_file():
-        raise ValueError("neither 64 hex digits nor a readable key file")
-    raw = p.read_bytes()
-    if len(raw) == KEY_LEN:
-        return raw
-    digits = raw.strip()
-    if len(digits) == 2 * KEY_LEN and all(chr(c) in "0123456789abcdefABCDEF" for c in digits):
-        return bytes.fromhex(digits.decode("ascii"))
-    raise ValueError(f"key file {p}: expected 64 hex digits or 32 bytes")
 
 
 def check_signature(mav: Any, msgbuf: bytearray, srcSystem: int, srcComponent: int) -> bool:
