@@ -1,91 +1,373 @@
 """The app's configuration: a strict TOML file, validated once at start.
 
-Every key has a type and a range; an unknown key, a wrong type or a value out of range is a
-UsageError whose one line names the key, the value and what is allowed (cli exits 2). The
-meaning, unit, range and default of each key are documented in configs/default.toml; the
-defaults here and there must agree (tests/test_config.py checks it).
+Every key is declared once, on the field it sets (companion.config_keys): type, unit, range,
+default and meaning. This module reads the file from those declarations with strict_toml; an
+unknown key, a wrong type or a value out of range is a UsageError whose one line names the key,
+the value and what is allowed (cli exits 2). configs/default.toml and the key tables of
+docs/configuration.md are written from the same declarations (companion.config_reference).
 """
 
 from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import MISSING, Field, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from companion.config_keys import KEY, Key, choice, declared, flag, integer, number, text
 from companion.control import NAMES, PredictiveParams
 from companion.control.law import LawParams
 from companion.control.limits import LimitParams
 from companion.errors import UsageError
 from companion.estimation.estimator import MODELS
-from companion.mavlink import signing
+from companion.signing_key import load_key
 from companion.values import CameraConfig
+from strict_toml import Table, TomlError
 
 AUTOPILOTS = ("auto", "px4", "ardupilot")
 LAWS = NAMES  # companion.control: the paper's law and the baselines
 ESTIMATOR_MODELS = MODELS  # companion.estimation.estimator: the filter banks it can run
 GIMBAL_MODES = ("fixed", "track")
 ENGAGE_POLICIES = ("pilot", "auto")
+_WEIGHT = (1e-6, 1e6)  # the predictive law's cost weights, per second of plan
 
 
 @dataclass(frozen=True, slots=True)
 class VehicleConfig:
-    connect: str = "udpin://0.0.0.0:14540"  # MAVSDK or pymavlink URL of the vehicle link
-    autopilot: str = "auto"  # "auto": detected from the autopilot's HEARTBEAT
-    sysid: int = 1  # autopilot system id
-    compid: int = 1  # autopilot component id
-    altitude_m: float = 10.0  # height above home held while tracking
-    altitude_gain_1_s: float = 1.0  # vz = -gain * height error
-    max_climb_m_s: float = 2.0  # bound of the altitude-hold vz
-    own_sysid: int = 1  # the companion's system id (same vehicle)
-    own_compid: int = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
-    signing_key: bytes | None = None  # MAVLink 2 signing key (32 bytes); None: no signing
+    connect: str = text(
+        "udpin://0.0.0.0:14540",
+        "link to the autopilot: `udpin://HOST:PORT` (listen), `udpout://HOST:PORT` (send to),"
+        " `tcp://HOST:PORT` (client), `serial:///dev/DEVICE:BAUD`; pymavlink's spellings"
+        " `udpin:HOST:PORT`, `udpout:`, `tcp:` are accepted too, and MAVSDK's old `udp://` means"
+        " listen (docs/mavlink-interface.md, links). `--connect` overrides it",
+        "URL",
+    )
+    autopilot: str = choice(
+        "auto",
+        AUTOPILOTS,
+        "flavour: `auto` decides from `HEARTBEAT.autopilot` (12 PX4, 3 ArduPilot), or force `px4` or"
+        " `ardupilot`",
+    )
+    sysid: int = integer(
+        1, 1, 255, "system id of the autopilot: vehicle state is read only from this sysid/compid"
+    )
+    compid: int = integer(1, 1, 255, "component id of the autopilot")
+    altitude_m: float = number(10.0, "m", 1.0, 500.0, "height above home held while tracking")
+    altitude_gain_1_s: float = number(
+        1.0, "1/s", 0.0, 10.0, "altitude hold: `vz = -altitude_gain_1_s * (altitude_m - height)`"
+    )
+    max_climb_m_s: float = number(
+        2.0, "m/s", 0.1, 10.0, "bound of that vertical speed command (both directions)"
+    )
+    own_sysid: int = integer(
+        1, 1, 255, "the app's system id (the vehicle's: it is a component of the same system)"
+    )
+    own_compid: int = integer(191, 1, 255, "the app's component id (191 = `MAV_COMP_ID_ONBOARD_COMPUTER`)")
+    signing_key: bytes | None = declared(
+        None,
+        Key(
+            "signing_key",
+            "MAVLink 2 signing: `\"\"` (off), 64 hex digits, or the path of a key file (64 hex digits or"
+            " 32 raw bytes). When set, everything the app sends is signed and unsigned, wrongly signed"
+            " or replayed input is dropped (`RADIO_STATUS` excepted); the autopilot must have the same"
+            " key. pymavlink backend only (`--backend mavsdk` with a key is refused, exit 2). The key is"
+            " never echoed in an error",
+        ),
+    )
 
 
 @dataclass(frozen=True, slots=True)
 class EstimatorConfig:
-    model: str = "imm"
+    model: str = choice(
+        "imm",
+        ESTIMATOR_MODELS,
+        "target motion model: `imm` (interacting multiple model: constant velocity + coordinated"
+        " turn) or `ctrv` (constant turn rate and velocity, unscented Kalman filter)",
+    )
 
 
 @dataclass(frozen=True, slots=True)
 class DetectionsConfig:
     """Who may send detections and which ones are believed (docs/reliability.md)."""
 
-    peer: str = ""  # the --detections link takes detections from this "host:port" only; "": its first sender
-    max_range_m: float = 0.0  # farther from the vehicle: invalid; 0: images by the camera model, fixes none
-    max_target_speed_m_s: float = 40.0  # a detection implying a faster target (vs the track): invalid
+    peer: str = declared(
+        "",
+        Key(
+            "peer",
+            "the `--detections` link takes detections from this sender only, `\"host:port\"` (an IPv4"
+            " address or a host name, resolved at start); `\"\"`: from the first sender of a"
+            " detection, kept for the run. Every other sender is dropped, counted"
+            " (`detections_rx_wrong_address`), logged once and sent nothing. Only for a `udpin`"
+            " `--detections` link (`udpout`, `tcp` and `serial` have one peer already); otherwise"
+            " setting it is an error (exit 2)",
+        ),
+    )
+    max_range_m: float = number(
+        0.0,
+        "m",
+        0.0,
+        100_000.0,
+        "a detection whose ground position is farther than this from the vehicle is invalid"
+        " (`detections_out_of_range`). 0: a geo (`CAMERA_TRACKING_GEO_STATUS`) or `FOLLOW_TARGET`"
+        " fix has no range limit (its reported accuracy and `max_target_speed_m_s` check it, so a"
+        " vehicle far from the car can find it again); an image detection is limited by the camera"
+        " model, the ground range of the highest ray the camera can see at the height flown (at"
+        " least `vehicle.altitude_m`): a fixed camera's top image edge, `tilt_deg - vfov_deg/2`"
+        " below the horizon, raised by the airframe's tilt at `limits.max_accel_m_s2` (`atan(a/g)`,"
+        " 22 deg at 4 m/s^2); for a gimbal that moves (`tracker.gimbal = \"track\"`, or"
+        " `GIMBAL_DEVICE_ATTITUDE_STATUS` received), and for a top edge flatter than that, 5 deg"
+        " below the horizon: 11.4 times the height, 114 m at 10 m, beyond which one degree of"
+        " pointing error moves the ground point by more than twice the height",
+    )
+    max_target_speed_m_s: float = number(
+        40.0,
+        "m/s",
+        1.0,
+        300.0,
+        "a detection farther from the track's prediction than this speed covers since the track's"
+        " last accepted detection (beyond 3 sigma of the track's and the detection's noise) is"
+        " invalid (`detections_too_fast`); also the fastest a new candidate track may be"
+        " (docs/estimator.md, confirmation). A real jump of D m is believed D / max_target_speed_m_s"
+        " s later",
+    )
 
 
 @dataclass(frozen=True, slots=True)
 class TrackerConfig:
-    setpoint_rate_hz: float = 50.0
-    coast_s: float = 3.0  # follow the prediction this long without a detection, then SEARCH
-    search_s: float = 0.0  # search the car's reachable set this long after COAST, then HOLD; 0: no SEARCH
-    search_climb_m: float = 0.0  # climb this far above vehicle.altitude_m while searching, m
-    detection_timeout_s: float = 0.5  # no detection this long: TRACK -> COAST
-    link_timeout_s: float = 3.0  # no HEARTBEAT and no state from the autopilot this long (wall): LINK_LOST
-    state_timeout_s: float = 0.5  # no vehicle state this long (wall clock): send zero velocity
-    prediction_lead_s: float = 0.02  # the setpoint acts this long after the state it answers
-    gimbal: str = "fixed"
-    engage: str = "pilot"  # "pilot": wait for OFFBOARD/GUIDED; "auto": switch when ready
-    retake_control: bool = False  # after a pilot takeover, stream so the pilot can hand back
-    command_retries: int = 3  # refused or unanswered commands are retried this many times
-    command_timeout_s: float = 1.0  # wait this long for a COMMAND_ACK
+    # PX4 leaves offboard below 2 Hz; 500 Hz is more than any autopilot loop uses.
+    setpoint_rate_hz: float = number(
+        50.0,
+        "Hz",
+        2.0,
+        500.0,
+        "setpoint stream rate (control steps run on vehicle time; a wall-clock watchdog re-sends at"
+        " this rate)",
+    )
+    coast_s: float = number(
+        3.0, "s", 0.0, 60.0, "follow the prediction this long without a detection, then SEARCH (or HOLD)"
+    )
+    search_s: float = number(
+        0.0,
+        "s",
+        0.0,
+        600.0,
+        "past `coast_s`: SEARCH this long (fly to where the car can be by now, the nose swept across"
+        " its reachable set), then HOLD; 0: no SEARCH, COAST goes straight to HOLD (the default: on"
+        " the suite SEARCH lost more cars than HOLD, docs/modes-and-failsafes.md)",
+    )
+    search_climb_m: float = number(
+        0.0,
+        "m",
+        0.0,
+        100.0,
+        "while searching, climb this far above `vehicle.altitude_m` (a fixed camera sees farther); 0: off",
+    )
+    detection_timeout_s: float = number(0.5, "s", 0.01, 10.0, "no detection this long: TRACK -> COAST")
+    link_timeout_s: float = number(
+        3.0,
+        "s",
+        0.5,
+        60.0,
+        "no HEARTBEAT and no vehicle state from the autopilot this long (wall clock): LINK_LOST, stop"
+        " for good",
+    )
+    state_timeout_s: float = number(
+        0.5, "s", 0.05, 10.0, "no vehicle state this long (wall clock): the stream sends zero velocity"
+    )
+    prediction_lead_s: float = number(
+        0.02,
+        "s",
+        0.0,
+        1.0,
+        "the target and the vehicle are predicted this far past the state a setpoint answers (about"
+        " one setpoint period: when the autopilot acts on it)",
+    )
+    gimbal: str = choice(
+        "fixed",
+        GIMBAL_MODES,
+        "`fixed`: leave the gimbal alone; `track`: take the gimbal and point it at the estimated target",
+    )
+    engage: str = choice(
+        "pilot",
+        ENGAGE_POLICIES,
+        "`pilot`: the pilot selects OFFBOARD/GUIDED; `auto`: the app asks for it once the target is"
+        " tracked (`--engage` sets it)",
+    )
+    retake_control: bool = flag(
+        False,
+        "after a pilot takeover (PILOT), keep streaming (the autopilot ignores it) so that the pilot"
+        " can hand control back by selecting OFFBOARD/GUIDED again; the app never asks for it",
+    )
+    command_retries: int = integer(3, 0, 20, "retries of a refused or unanswered command")
+    command_timeout_s: float = number(1.0, "s", 0.05, 30.0, "wait for each COMMAND_ACK")
 
 
 @dataclass(frozen=True, slots=True)
 class TelemetryConfig:
-    named_value_float: bool = True  # send d, e1, e2 as NAMED_VALUE_FLOAT
-    named_value_rate_hz: float = 5.0
-    summary_period_s: float = 10.0  # a summary log line this often (vehicle time)
-    log_dir: str = ""  # "": no .tlog and CSV
+    named_value_float: bool = flag(
+        True, "send d, e1, e2 as `NAMED_VALUE_FLOAT` (QGroundControl's MAVLink Inspector plots them)"
+    )
+    named_value_rate_hz: float = number(5.0, "Hz", 0.1, 50.0, "their rate (vehicle time)")
+    summary_period_s: float = number(10.0, "s", 0.5, 3600.0, "a summary log line this often (vehicle time)")
+    log_dir: str = text(
+        "",
+        "directory for the run's `mavlink.tlog` and `controller.csv`; `\"\"`: none. `--log-dir`"
+        " overrides it",
+        "path",
+    )
+
+
+# The keys of dataclasses that live below the config and carry no declarations of their own
+# (their modules are owned elsewhere): field name -> declaration; the default is the field's.
+PREDICTIVE_KEYS = {
+    "horizon_s": Key("number", "how far ahead the plan looks", "s", 0.5, 5.0),
+    "nodes": Key("integer", "plan steps over the horizon", "", 4, 40),
+    "turn_decay_s": Key(
+        "number",
+        "the car's estimated turn rate is predicted to fade with this time constant (1000: held)",
+        "s",
+        0.1,
+        1000.0,
+    ),
+    "band_target_m": Key(
+        "number",
+        "the plan aims at d = R + band_target_m inside the band [R, R + R_max] (capped at R_max)",
+        "m",
+        0.0,
+        1000.0,
+    ),
+    "distance_weight": Key("number", "cost of (d - R - band_target_m)^2", "1/(m^2 s)", *_WEIGHT),
+    "band_weight": Key(
+        "number", "cost of leaving the band: quadratic for `band_huber_m`, then linear", "1/(m^2 s)", *_WEIGHT
+    ),
+    "band_huber_m": Key("number", "where the band cost turns from quadratic to linear", "m", 0.01, 100.0),
+    "pointing_weight": Key("number", "cost of e2^2", "1/(rad^2 s)", *_WEIGHT),
+    "pointing_bound_weight": Key(
+        "number",
+        "cost of |e2| beyond theta_max (quadratic for 0.1 rad, then linear)",
+        "1/(rad^2 s)",
+        *_WEIGHT,
+    ),
+    "accel_weight": Key(
+        "number", "cost of the velocity setpoint's acceleration squared", "1/((m/s^2)^2 s)", *_WEIGHT
+    ),
+    "yaw_accel_weight": Key(
+        "number", "cost of the yaw-rate setpoint's rate of change squared", "1/((rad/s^2)^2 s)", *_WEIGHT
+    ),
+    "terminal_velocity_weight": Key(
+        "number",
+        "cost of the vehicle's velocity against the car's at the horizon's end, squared (not per second)",
+        "1/(m/s)^2",
+        *_WEIGHT,
+    ),
+    "min_distance_weight": Key(
+        "number",
+        "exact penalty per m below the minimum distance (`limits.min_distance_m` plus the car's"
+        " predicted position sigma, at most halfway to R)",
+        "1/(m s)",
+        *_WEIGHT,
+    ),
+    "caps_weight": Key(
+        "number",
+        "exact penalty per m/s^2 over the autopilot's acceleration (ArduPilot: and jerk) caps",
+        "s/m",
+        *_WEIGHT,
+    ),
+    "view_weight": Key(
+        "number",
+        "a fixed camera (`tracker.gimbal = \"fixed\"`): exact penalty per m/s^2 of acceleration that"
+        " would pitch the camera off the car",
+        "s/m",
+        *_WEIGHT,
+    ),
+    "view_accel_room_m_s2": Key(
+        "number",
+        "a fixed camera: the acceleration toward the car its view still leaves the plan",
+        "m/s^2",
+        0.01,
+        20.0,
+    ),
+    "view_band_floor_m": Key(
+        "number",
+        "a fixed camera: how far below R the band may slide so that the car stays in the frame"
+        " (never closer than `limits.min_distance_m` + 1 m)",
+        "m",
+        0.01,
+        100.0,
+    ),
+    "psc_jerk_xy_m_s3": Key(
+        "number",
+        "ArduPilot's `PSC_JERK_XY`: the jerk limit of GUIDED's velocity shaping (its acceleration"
+        " limit is `limits.max_accel_m_s2`: set that to `WPNAV_ACCEL`/100)",
+        "m/s^3",
+        0.5,
+        50.0,
+    ),
+    "max_iter": Key("integer", "OSQP iterations per step: the budget that decides the plan", "", 1, 10000),
+    "solver_budget_ms": Key(
+        "number",
+        "OSQP's time limit per step: a later solve falls back to the paper's law for that step"
+        " (counted as NAMED_VALUE_FLOAT `fallbacks`, one STATUSTEXT)",
+        "ms",
+        0.1,
+        1000.0,
+    ),
+}
+CAMERA_KEYS = {
+    "width_px": Key("integer", "image width", "px", 16, 16384),
+    "height_px": Key("integer", "image height", "px", 16, 16384),
+    "hfov_deg": Key("number", "horizontal field of view", "deg", 1.0, 179.0),
+    "vfov_deg": Key("number", "vertical field of view", "deg", 1.0, 179.0),
+    "pan_deg": Key(
+        "number",
+        "fixed mounting, used when no `GIMBAL_DEVICE_ATTITUDE_STATUS` arrives: pan right of the nose",
+        "deg",
+        -180.0,
+        180.0,
+    ),
+    "tilt_deg": Key("number", "fixed mounting: tilt down from the horizon", "deg", -90.0, 90.0),
+    "noise_px": Key("number", "1-sigma noise of the tracked image point", "px", 0.01, 500.0),
+    "attitude_noise_deg": Key(
+        "number", "1-sigma error of the camera's pointing (gimbal + attitude)", "deg", 0.0, 30.0
+    ),
+    "latency_s": Key(
+        "number",
+        "capture-to-message delay of detections that carry no time (`CAMERA_TRACKING_*`)",
+        "s",
+        0.0,
+        5.0,
+    ),
+    "geo_noise_m": Key(
+        "number", "1-sigma position error of geodetic detections that give no accuracy", "m", 0.01, 1000.0
+    ),
+    "compids": Key(
+        "integers",
+        "component ids allowed to send detections on the vehicle link (100 = `MAV_COMP_ID_CAMERA`)",
+        "",
+        1,
+        255,
+    ),
+}
+_UNDECLARED = {PredictiveParams: PREDICTIVE_KEYS, CameraConfig: CAMERA_KEYS}
 
 
 @dataclass(frozen=True, slots=True)
 class Config:
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
-    law_name: str = "paper"
+    law_name: str = choice(
+        "paper",
+        LAWS,
+        "which law: `paper` (Xin & Fang 2011 as written); `predictive` (a receding-horizon plan"
+        " through the autopilot's own velocity loop, tuned in `[predictive]`, docs/predictive.md);"
+        " `paper-plus` (the paper's law, with the distance demand lowered when holding R around the"
+        " target's turn would need more acceleration than `limits.max_accel_m_s2` allows); baselines"
+        " `ardupilot-follow` (modelled on ArduCopter's FOLLOW mode) and `px4-follow` (PX4's Follow"
+        " Target), which take their follow distance from `R` and their speed and acceleration bounds"
+        " from `[limits]`",
+        name="law",
+        section="law",
+    )
     law: LawParams = field(default_factory=LawParams)
     limits: LimitParams = field(default_factory=LimitParams)
     predictive: PredictiveParams = field(default_factory=PredictiveParams)
@@ -96,120 +378,47 @@ class Config:
     telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
 
 
-def _fmt_range(lo: float, hi: float) -> str:
-    return f"a number in [{lo:g}, {hi:g}]"
+@dataclass(frozen=True, slots=True)
+class Entry:
+    """One key of the file: where it goes and how it is read."""
+
+    section: str  # the file's [section]
+    owner: str  # the Config field it sets (a section's dataclass, or law_name itself)
+    attr: str  # the field of that section's dataclass; "" when owner is the value itself
+    key: Key
+    default: Any
+
+    @property
+    def name(self) -> str:
+        """The key in the file (an angle's radian spelling)."""
+        return self.key.name or self.attr or self.owner
 
 
-class _Section:
-    """One TOML table: typed, range-checked reads; unknown keys are errors."""
-
-    def __init__(self, data: dict[str, Any], name: str, where: str) -> None:
-        value = data.get(name, {})
-        if not isinstance(value, dict):
-            raise UsageError(f"{where}: [{name}] must be a table")
-        self.data = value
-        self.name = name
-        self.where = where
-        self.used: set[str] = set()
-
-    def _err(self, key: str, value: Any, allowed: str) -> UsageError:
-        return UsageError(f"{self.where}: {self.name}.{key} = {value!r}: expected {allowed}")
-
-    def number(self, key: str, default: float, lo: float, hi: float) -> float:
-        self.used.add(key)
-        v = self.data.get(key, default)
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise self._err(key, v, _fmt_range(lo, hi))
-        v = float(v)
-        if not math.isfinite(v) or not lo <= v <= hi:
-            raise self._err(key, v, _fmt_range(lo, hi))
-        return v
-
-    def angle(self, key_rad: str, default_rad: float, lo_rad: float, hi_rad: float) -> float:
-        """An angle given as key_rad or, in degrees, as the same name with _deg (not both)."""
-        key_deg = key_rad.replace("_rad", "_deg", 1)
-        if key_rad in self.data and key_deg in self.data:
-            raise self._err(key_deg, self.data[key_deg], f"only one of {key_rad} and {key_deg}")
-        if key_deg in self.data:
-            deg = self.number(key_deg, 0.0, math.degrees(lo_rad), math.degrees(hi_rad))
-            self.used.add(key_rad)
-            return math.radians(deg)
-        self.used.add(key_deg)
-        return self.number(key_rad, default_rad, lo_rad, hi_rad)
-
-    def integer(self, key: str, default: int, lo: int, hi: int) -> int:
-        self.used.add(key)
-        v = self.data.get(key, default)
-        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-            raise self._err(key, v, f"an integer in [{lo}, {hi}]")
-        return v
-
-    def string(self, key: str, default: str, allowed: tuple[str, ...] = ()) -> str:
-        self.used.add(key)
-        v = self.data.get(key, default)
-        if not isinstance(v, str) or (allowed and v not in allowed):
-            raise self._err(
-                key, v, "one of " + ", ".join(f'"{a}"' for a in allowed) if allowed else "a string"
-            )
-        return v
-
-    def boolean(self, key: str, default: bool) -> bool:
-        self.used.add(key)
-        v = self.data.get(key, default)
-        if not isinstance(v, bool):
-            raise self._err(key, v, "true or false")
-        return v
-
-    def signing_key(self, key: str) -> bytes | None:
-        """ "" (no signing), 64 hex digits or the path of a key file; the key is never echoed."""
-        self.used.add(key)
-        v = self.data.get(key, "")
-        if not isinstance(v, str):
-            raise UsageError(f"{self.where}: {self.name}.{key}: expected a string (hex digits or a key file)")
-        if not v:
-            return None
-        try:
-            return signing.load_key(v)
-        except ValueError as exc:
-            raise UsageError(
-                f"{self.where}: {self.name}.{key}: {exc}; expected 64 hex digits or a key file"
-            ) from None
-
-    def peer(self, key: str, default: str) -> str:
-        """ "" or "host:port" (port 1..65535)."""
-        v = self.string(key, default)
-        if v:
-            try:
-                parse_peer(v)
-            except ValueError:
-                raise self._err(key, v, '"" or "host:port" (e.g. "127.0.0.1:14601")') from None
-        return v
-
-    def int_list(self, key: str, default: tuple[int, ...], lo: int, hi: int) -> tuple[int, ...]:
-        self.used.add(key)
-        v = self.data.get(key, list(default))
-        allowed = f"a list of integers in [{lo}, {hi}]"
-        if not isinstance(v, list) or not v:
-            raise self._err(key, v, allowed)
-        for item in v:
-            if isinstance(item, bool) or not isinstance(item, int) or not lo <= item <= hi:
-                raise self._err(key, v, allowed)
-        return tuple(v)
-
-    def done(self) -> None:
-        unknown = sorted(set(self.data) - self.used)
-        if unknown:
-            keys = ", ".join(sorted(self.used))
-            raise self._err(
-                unknown[0],
-                self.data[unknown[0]],
-                f"no such key (see configs/default.toml); [{self.name}] has {keys}",
-            )
+def _key_of(cls: type, f: Field[Any]) -> Key:
+    if KEY in f.metadata:
+        return f.metadata[KEY]
+    try:
+        return _UNDECLARED[cls][f.name]
+    except KeyError:
+        raise TypeError(f"{cls.__name__}.{f.name}: no config key declared (companion.config)") from None
 
 
-SECTIONS = (
-    "vehicle", "law", "limits", "predictive", "estimator", "camera", "detections", "tracker", "telemetry"
-)
+def _entries() -> tuple[Entry, ...]:
+    """Every key, section by section in the file's order (Config's fields)."""
+    out = []
+    for f in fields(Config):
+        if f.default_factory is MISSING:
+            out.append(Entry(f.metadata[KEY].section, f.name, "", f.metadata[KEY], f.default))
+            continue
+        section_cls = f.default_factory
+        defaults = section_cls()
+        for g in fields(section_cls):
+            out.append(Entry(f.name, f.name, g.name, _key_of(section_cls, g), getattr(defaults, g.name)))
+    return tuple(out)
+
+
+ENTRIES = _entries()
+SECTIONS = tuple(dict.fromkeys(e.section for e in ENTRIES))
 
 
 def parse_peer(text: str) -> tuple[str, int]:
@@ -220,142 +429,125 @@ def parse_peer(text: str) -> tuple[str, int]:
     return host, int(port)
 
 
+def _angle(t: Table, e: Entry, where: str) -> float:
+    """An angle given as name_rad or, in degrees, as name_deg (not both)."""
+    k, key_rad = e.key, e.name
+    key_deg = key_rad.replace("_rad", "_deg", 1)
+    if t.has(key_rad) and t.has(key_deg):
+        value = t.data[key_deg]
+        raise UsageError(
+            f"{where}: {t.key_path(key_deg)} = {value!r}: expected only one of {key_rad} and {key_deg}"
+        )
+    t.allow(key_rad)
+    t.allow(key_deg)
+    if t.has(key_deg):
+        return math.radians(t.number(key_deg, lo=math.degrees(k.lo), hi=math.degrees(k.hi)))
+    return t.number(key_rad, e.default, k.lo, k.hi)
+
+
+def _peer(t: Table, e: Entry, where: str) -> str:
+    v = t.string(e.name, e.default)
+    if v:
+        try:
+            parse_peer(v)
+        except ValueError:
+            raise UsageError(
+                f'{where}: {t.key_path(e.name)} = {v!r}: expected "" or "host:port" (e.g. "127.0.0.1:14601")'
+            ) from None
+    return v
+
+
+def _signing_key(t: Table, e: Entry, where: str) -> bytes | None:
+    """ "" (no signing), 64 hex digits or the path of a key file; the key is never echoed."""
+    v = t.data.get(e.name, "")
+    t.allow(e.name)
+    if not isinstance(v, str):
+        raise UsageError(f"{where}: {t.key_path(e.name)}: expected a string (hex digits or a key file)")
+    if not v:
+        return None
+    try:
+        return load_key(v)
+    except ValueError as exc:
+        raise UsageError(
+            f"{where}: {t.key_path(e.name)}: {exc}; expected 64 hex digits or a key file"
+        ) from None
+
+
+def _read(t: Table, e: Entry, where: str) -> Any:
+    k = e.key
+    match k.kind:
+        case "number":
+            return t.number(e.name, e.default, k.lo, k.hi)
+        case "integer":
+            return t.integer(e.name, e.default, k.lo, k.hi)
+        case "string":
+            return t.string(e.name, e.default, k.choices)
+        case "boolean":
+            return t.boolean(e.name, e.default)
+        case "integers":
+            return t.integers(e.name, e.default, k.lo, k.hi)
+        case "angle":
+            return _angle(t, e, where)
+        case "peer":
+            return _peer(t, e, where)
+        case "signing_key":
+            return _signing_key(t, e, where)
+    raise TypeError(f"{e.section}.{e.name}: no reader for kind {k.kind!r}")
+
+
+def allowed_text(kind: str, lo: float, hi: float, choices: tuple[str, ...]) -> str:
+    """What a key of this kind accepts, as the one-line error says it."""
+    if kind == "number":
+        return f"a number in [{lo:g}, {hi:g}]"
+    if kind == "integer":
+        return f"an integer in [{lo:g}, {hi:g}]"
+    if kind == "integers":
+        return f"a list of integers in [{lo:g}, {hi:g}]"
+    if kind == "boolean":
+        return "true or false"
+    return "one of " + ", ".join(f'"{c}"' for c in choices) if choices else "a string"
+
+
+def _usage(e: TomlError, where: str) -> UsageError:
+    """The one-line error of a refused key: the file, the key, its value, what is allowed."""
+    if e.allowed.kind == "table":
+        return UsageError(f"{where}: [{e.path}] must be a table")
+    if e.problem == "unknown":
+        section = e.path.split(".")[0]
+        expected = f"no such key (see configs/default.toml); [{section}] has {', '.join(e.known)}"
+    else:
+        a = e.allowed
+        expected = allowed_text(a.kind, a.lo, a.hi, a.choices)
+    return UsageError(f"{where}: {e.path} = {e.value!r}: expected {expected}")
+
+
+def _section(data: dict[str, Any], section: str, where: str) -> dict[str, Any]:
+    """The values of one section's keys, by (owner, attr)."""
+    t = Table(data.get(section, {}), section)
+    values = {(e.owner, e.attr): _read(t, e, where) for e in ENTRIES if e.section == section}
+    t.done()
+    return values
+
+
 def parse_config(data: dict[str, Any], where: str = "config") -> Config:
     """Build a Config from a parsed TOML document; raises UsageError naming the bad key."""
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
         raise UsageError(f"{where}: [{unknown[0]}]: unknown section, expected one of {', '.join(SECTIONS)}")
-
-    s = _Section(data, "vehicle", where)
-    d = VehicleConfig()
-    vehicle = VehicleConfig(
-        connect=s.string("connect", d.connect),
-        autopilot=s.string("autopilot", d.autopilot, AUTOPILOTS),
-        sysid=s.integer("sysid", d.sysid, 1, 255),
-        compid=s.integer("compid", d.compid, 1, 255),
-        altitude_m=s.number("altitude_m", d.altitude_m, 1.0, 500.0),
-        altitude_gain_1_s=s.number("altitude_gain_1_s", d.altitude_gain_1_s, 0.0, 10.0),
-        max_climb_m_s=s.number("max_climb_m_s", d.max_climb_m_s, 0.1, 10.0),
-        own_sysid=s.integer("own_sysid", d.own_sysid, 1, 255),
-        own_compid=s.integer("own_compid", d.own_compid, 1, 255),
-        signing_key=s.signing_key("signing_key"),
-    )
-    s.done()
-
-    s = _Section(data, "law", where)
-    d_law = LawParams()
-    law_name = s.string("law", "paper", LAWS)
-    law = LawParams(
-        R=s.number("R", d_law.R, 0.5, 1000.0),
-        R_max=s.number("R_max", d_law.R_max, 1e-3, 1000.0),
-        theta_max=s.angle("theta_max_rad", d_law.theta_max, 1e-3, math.pi / 2),
-        k1=s.number("k1", d_law.k1, 1e-3, 100.0),
-        k2=s.number("k2", d_law.k2, 1e-3, 100.0),
-        a1=s.number("a1", d_law.a1, 1e-3, 1000.0),
-        b1=s.number("b1", d_law.b1, 1e-3, 100.0),
-        a2=s.number("a2", d_law.a2, 1e-3, 1000.0),
-        b2=s.number("b2", d_law.b2, 1e-3, 100.0),
-    )
-    s.done()
-
-    s = _Section(data, "limits", where)
-    d_lim = LimitParams()
-    limits = LimitParams(
-        max_speed_m_s=s.number("max_speed_m_s", d_lim.max_speed_m_s, 0.1, 50.0),
-        max_yaw_rate_rad_s=s.angle("max_yaw_rate_rad_s", d_lim.max_yaw_rate_rad_s, 1e-3, 2 * math.pi),
-        max_accel_m_s2=s.number("max_accel_m_s2", d_lim.max_accel_m_s2, 0.1, 50.0),
-        max_yaw_accel_rad_s2=s.angle("max_yaw_accel_rad_s2", d_lim.max_yaw_accel_rad_s2, 1e-3, 8 * math.pi),
-        min_distance_m=s.number("min_distance_m", d_lim.min_distance_m, 0.1, 100.0),
-        min_target_speed_m_s=s.number("min_target_speed_m_s", d_lim.min_target_speed_m_s, 0.01, 10.0),
-    )
-    s.done()
-
-    s = _Section(data, "predictive", where)
-    d_pr = PredictiveParams()
-    weight = (1e-6, 1e6)
-    predictive = PredictiveParams(
-        horizon_s=s.number("horizon_s", d_pr.horizon_s, 0.5, 5.0),
-        nodes=s.integer("nodes", d_pr.nodes, 4, 40),
-        turn_decay_s=s.number("turn_decay_s", d_pr.turn_decay_s, 0.1, 1000.0),
-        band_target_m=s.number("band_target_m", d_pr.band_target_m, 0.0, 1000.0),
-        distance_weight=s.number("distance_weight", d_pr.distance_weight, *weight),
-        band_weight=s.number("band_weight", d_pr.band_weight, *weight),
-        band_huber_m=s.number("band_huber_m", d_pr.band_huber_m, 0.01, 100.0),
-        pointing_weight=s.number("pointing_weight", d_pr.pointing_weight, *weight),
-        pointing_bound_weight=s.number("pointing_bound_weight", d_pr.pointing_bound_weight, *weight),
-        accel_weight=s.number("accel_weight", d_pr.accel_weight, *weight),
-        yaw_accel_weight=s.number("yaw_accel_weight", d_pr.yaw_accel_weight, *weight),
-        terminal_velocity_weight=s.number("terminal_velocity_weight", d_pr.terminal_velocity_weight, *weight),
-        min_distance_weight=s.number("min_distance_weight", d_pr.min_distance_weight, *weight),
-        caps_weight=s.number("caps_weight", d_pr.caps_weight, *weight),
-        psc_jerk_xy_m_s3=s.number("psc_jerk_xy", d_pr.psc_jerk_xy_m_s3, 0.5, 50.0),
-        max_iter=s.integer("max_iter", d_pr.max_iter, 1, 10000),
-        solver_budget_ms=s.number("solver_budget_ms", d_pr.solver_budget_ms, 0.1, 1000.0),
-    )
-    s.done()
-
-    s = _Section(data, "estimator", where)
-    estimator = EstimatorConfig(model=s.string("model", EstimatorConfig().model, ESTIMATOR_MODELS))
-    s.done()
-
-    s = _Section(data, "camera", where)
-    c = CameraConfig()
-    camera = CameraConfig(
-        width_px=s.integer("width_px", c.width_px, 16, 16384),
-        height_px=s.integer("height_px", c.height_px, 16, 16384),
-        hfov_deg=s.number("hfov_deg", c.hfov_deg, 1.0, 179.0),
-        vfov_deg=s.number("vfov_deg", c.vfov_deg, 1.0, 179.0),
-        pan_deg=s.number("pan_deg", c.pan_deg, -180.0, 180.0),
-        tilt_deg=s.number("tilt_deg", c.tilt_deg, -90.0, 90.0),
-        noise_px=s.number("noise_px", c.noise_px, 0.01, 500.0),
-        attitude_noise_deg=s.number("attitude_noise_deg", c.attitude_noise_deg, 0.0, 30.0),
-        latency_s=s.number("latency_s", c.latency_s, 0.0, 5.0),
-        geo_noise_m=s.number("geo_noise_m", c.geo_noise_m, 0.01, 1000.0),
-        compids=s.int_list("compids", c.compids, 1, 255),
-    )
-    s.done()
-
-    s = _Section(data, "detections", where)
-    dd = DetectionsConfig()
-    detections = DetectionsConfig(
-        peer=s.peer("peer", dd.peer),
-        max_range_m=s.number("max_range_m", dd.max_range_m, 0.0, 100_000.0),
-        max_target_speed_m_s=s.number("max_target_speed_m_s", dd.max_target_speed_m_s, 1.0, 300.0),
-    )
-    s.done()
-
-    s = _Section(data, "tracker", where)
-    t = TrackerConfig()
-    tracker = TrackerConfig(
-        # PX4 leaves offboard below 2 Hz; 500 Hz is more than any autopilot loop uses.
-        setpoint_rate_hz=s.number("setpoint_rate_hz", t.setpoint_rate_hz, 2.0, 500.0),
-        coast_s=s.number("coast_s", t.coast_s, 0.0, 60.0),
-        search_s=s.number("search_s", t.search_s, 0.0, 600.0),
-        search_climb_m=s.number("search_climb_m", t.search_climb_m, 0.0, 100.0),
-        detection_timeout_s=s.number("detection_timeout_s", t.detection_timeout_s, 0.01, 10.0),
-        link_timeout_s=s.number("link_timeout_s", t.link_timeout_s, 0.5, 60.0),
-        state_timeout_s=s.number("state_timeout_s", t.state_timeout_s, 0.05, 10.0),
-        prediction_lead_s=s.number("prediction_lead_s", t.prediction_lead_s, 0.0, 1.0),
-        gimbal=s.string("gimbal", t.gimbal, GIMBAL_MODES),
-        engage=s.string("engage", t.engage, ENGAGE_POLICIES),
-        retake_control=s.boolean("retake_control", t.retake_control),
-        command_retries=s.integer("command_retries", t.command_retries, 0, 20),
-        command_timeout_s=s.number("command_timeout_s", t.command_timeout_s, 0.05, 30.0),
-    )
-    s.done()
-
-    s = _Section(data, "telemetry", where)
-    m = TelemetryConfig()
-    telemetry = TelemetryConfig(
-        named_value_float=s.boolean("named_value_float", m.named_value_float),
-        named_value_rate_hz=s.number("named_value_rate_hz", m.named_value_rate_hz, 0.1, 50.0),
-        summary_period_s=s.number("summary_period_s", m.summary_period_s, 0.5, 3600.0),
-        log_dir=s.string("log_dir", m.log_dir),
-    )
-    s.done()
-    return Config(
-        vehicle, law_name, law, limits, predictive, estimator, camera, detections, tracker, telemetry
-    )
+    values: dict[tuple[str, str], Any] = {}
+    try:
+        for section in SECTIONS:
+            values.update(_section(data, section, where))
+    except TomlError as exc:
+        raise _usage(exc, where) from None
+    parts: dict[str, Any] = {}
+    for f in fields(Config):
+        if f.default_factory is MISSING:
+            parts[f.name] = values[(f.name, "")]
+        else:
+            attrs = {attr: v for (owner, attr), v in values.items() if owner == f.name}
+            parts[f.name] = f.default_factory(**attrs)
+    return Config(**parts)
 
 
 def load_config(path: str | Path | None) -> Config:

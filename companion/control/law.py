@@ -11,8 +11,9 @@ overhead would be larger than the arithmetic (see bench/bench_core.py).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
+from companion.config_keys import angle, number
 from companion.values import OwnState, TargetState
 
 __all__ = [
@@ -33,24 +34,28 @@ class LawParams:
 
     The paper gives R, R_max and theta_max but no gains. The defaults (k1=1, k2=2,
     a1=a2=2, b1=b2=1) are LAW.md's and keep the paper's claims on the lagged,
-    acceleration-limited plant of sim_bridge (tests/test_paper_claims.py).
+    acceleration-limited plant of sim_bridge (tests/test_paper_claims.py). Each field is a key
+    of the config's [law] (companion.config_keys): its range there is what a user may set; the
+    law itself needs only finite and > 0.
     """
 
-    R: float = 10.0  # desired horizontal distance, m
-    R_max: float = 5.0  # bound of f1: the distance may grow to R + R_max in a turn, m
-    theta_max: float = math.pi / 12  # bound of f2: allowed nose lag in a turn, rad
-    k1: float = 1.0  # distance gain, 1/s
-    k2: float = 2.0  # pointing gain, 1/s
-    a1: float = 2.0  # slope of f1 in gamma, s^2/m
-    b1: float = 1.0  # offset of f1's dead zone (width about b1/a1 in gamma), -
-    a2: float = 2.0  # slope of f2 in gamma, s^2/m
-    b2: float = 1.0  # offset of f2's dead zone (width about b2/a2 in gamma), -
+    R: float = number(10.0, "m", 0.5, 1000.0, "desired horizontal distance to the target")
+    R_max: float = number(5.0, "m", 1e-3, 1000.0, "bound of f1: in a turn the distance may grow to R + R_max")
+    theta_max: float = angle(
+        math.pi / 12, "deg", 1e-3, math.pi / 2, "bound of f2: allowed nose lag in a turn", "theta_max_rad"
+    )
+    k1: float = number(1.0, "1/s", 1e-3, 100.0, "distance gain")
+    k2: float = number(2.0, "1/s", 1e-3, 100.0, "pointing gain")
+    a1: float = number(2.0, "s^2/m", 1e-3, 1000.0, "slope of f1 in gamma")
+    b1: float = number(1.0, "", 1e-3, 100.0, "offset of f1 (its dead zone is about b1/a1 wide in gamma)")
+    a2: float = number(2.0, "s^2/m", 1e-3, 1000.0, "slope of f2 in gamma")
+    b2: float = number(1.0, "", 1e-3, 100.0, "offset of f2 (its dead zone is about b2/a2 wide in gamma)")
 
     def __post_init__(self) -> None:
-        for name in ("R", "R_max", "theta_max", "k1", "k2", "a1", "b1", "a2", "b2"):
-            value = getattr(self, name)
+        for f in fields(self):
+            value = getattr(self, f.name)
             if not math.isfinite(value) or value <= 0.0:
-                raise ValueError(f"LawParams.{name} must be finite and > 0, got {value!r}")
+                raise ValueError(f"LawParams.{f.name} must be finite and > 0, got {value!r}")
 
 
 @dataclass(frozen=True, slots=True)

@@ -15,33 +15,43 @@ Defaults are for a small multicopter, near PX4's MPC_XY_VEL_MAX (12 m/s), MPC_AC
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
 
+from companion.config_keys import angle, number
 from companion.control.law import LawParams
 from companion.values import TargetState
 
 
 @dataclass(frozen=True, slots=True)
 class LimitParams:
-    max_speed_m_s: float = 12.0  # horizontal speed
-    max_yaw_rate_rad_s: float = math.radians(60.0)
-    max_accel_m_s2: float = 4.0  # change of the horizontal velocity command
-    max_yaw_accel_rad_s2: float = math.radians(180.0)
-    min_distance_m: float = 3.0  # never move toward a target closer than this
-    min_target_speed_m_s: float = 0.5  # below this the target has no course
+    """The envelope every command passes through before it is sent (the config's [limits]:
+    each field is a key, companion.config_keys)."""
+
+    max_speed_m_s: float = number(
+        12.0, "m/s", 0.1, 50.0, "horizontal speed bound; the vector is scaled, so its direction is kept"
+    )
+    max_yaw_rate_rad_s: float = angle(math.radians(60.0), "deg/s", 1e-3, 2 * math.pi, "yaw rate bound")
+    max_accel_m_s2: float = number(
+        4.0, "m/s^2", 0.1, 50.0, "change of the horizontal velocity command per second"
+    )
+    max_yaw_accel_rad_s2: float = angle(
+        math.radians(180.0), "deg/s^2", 1e-3, 8 * math.pi, "change of the yaw rate command per second"
+    )
+    min_distance_m: float = number(3.0, "m", 0.1, 100.0, "never move toward a target closer than this")
+    min_target_speed_m_s: float = number(
+        0.5,
+        "m/s",
+        0.01,
+        10.0,
+        "below this estimated speed the target has no course: the law gets speed 0 and holds R facing"
+        " the target",
+    )
 
     def __post_init__(self) -> None:
-        for name in (
-            "max_speed_m_s",
-            "max_yaw_rate_rad_s",
-            "max_accel_m_s2",
-            "max_yaw_accel_rad_s2",
-            "min_distance_m",
-            "min_target_speed_m_s",
-        ):
-            value = getattr(self, name)
+        for f in fields(self):
+            value = getattr(self, f.name)
             if not math.isfinite(value) or value <= 0.0:
-                raise ValueError(f"LimitParams.{name} must be finite and > 0, got {value!r}")
+                raise ValueError(f"LimitParams.{f.name} must be finite and > 0, got {value!r}")
 
 
 @dataclass(frozen=True, slots=True)
