@@ -96,14 +96,18 @@ def test_cli_rejects_bad_connection_urls_with_exit_2(url: str, capsys: pytest.Ca
     assert url in err and err.count("\n") == 1
 
 
-@pytest.mark.parametrize(
-    ("embedded", "source"),
-    [
-        ("companion/data/paper.toml", "configs/paper.toml"),
-        ("sim_bridge/data/sudden-turn.toml", "scenarios/sudden-turn.toml"),
-    ],
-)
-def test_embedded_defaults_are_copies_of_the_repo_files(embedded: str, source: str) -> None:
-    """The packages' data/ ships the demo's config and scenario for an install without the repo;
-    keep them in step."""
-    assert (ROOT / embedded).read_text() == (ROOT / source).read_text()
+def test_embedded_paper_config_is_a_copy_of_the_repo_file() -> None:
+    """companion/data/ ships the demo's config for an install without the repo; keep it in step."""
+    assert (ROOT / "companion/data/paper.toml").read_text() == (ROOT / "configs/paper.toml").read_text()
+
+
+def test_the_predictive_laws_view_keys_can_be_set() -> None:
+    data = {"view_weight": 50.0, "view_accel_room_m_s2": 2.0, "view_band_floor_m": 1.5}
+    p = parse_config({"predictive": data}).predictive
+    assert (p.view_weight, p.view_accel_room_m_s2, p.view_band_floor_m) == (50.0, 2.0, 1.5)
+
+
+def test_psc_jerk_xy_is_keyed_by_its_field_name_with_the_unit() -> None:
+    assert parse_config({"predictive": {"psc_jerk_xy_m_s3": 8.0}}).predictive.psc_jerk_xy_m_s3 == 8.0
+    with pytest.raises(UsageError, match=r"predictive\.psc_jerk_xy = 8\.0: expected no such key"):
+        parse_config({"predictive": {"psc_jerk_xy": 8.0}})
