@@ -39,7 +39,7 @@ from sim_bridge.models.target import Segment
 from sim_bridge.scenario import Event
 
 ROOT = Path(__file__).resolve().parents[1]
-BASE_SCENARIO = ROOT / "scenarios" / "sudden-turn.toml"
+BASE_SCENARIO = ROOT / "sim_bridge" / "data" / "sudden-turn.toml"
 # PX4 leaves OFFBOARD after COM_OF_LOSS_T = 1 s without a setpoint; the app's own stream
 # must never come near it, faults or not.
 MAX_SETPOINT_GAP_S = 0.25

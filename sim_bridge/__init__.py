@@ -14,8 +14,9 @@ paper's idealised first-order loop is sim_bridge.models.ideal_multirotor, for `c
 Async API (all names exported here)::
 
     from sim_bridge import Plant, PlantConfig, run_plant, load_scenario
+    from sim_bridge.scenario import find_scenario
 
-    scenario = load_scenario("scenarios/sudden-turn.toml")
+    scenario = load_scenario(find_scenario("sudden-turn"))
     cfg = PlantConfig(
         autopilot="px4",                 # "px4" | "ardupilot"
         listen="udp:127.0.0.1:0",        # bind (port 0: any free port) ; or "tcp:127.0.0.1:0"

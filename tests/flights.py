@@ -37,7 +37,7 @@ from sim_bridge import Plant, PlantConfig, Scenario, load_scenario
 from sim_bridge.faults import FaultRelay
 
 ROOT = Path(__file__).resolve().parents[1]
-SUDDEN_TURN = ROOT / "scenarios" / "sudden-turn.toml"
+SUDDEN_TURN = ROOT / "sim_bridge" / "data" / "sudden-turn.toml"
 Hook = Callable[[Plant, App, FaultRelay], Awaitable[None]]
 
 

@@ -27,7 +27,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sim_bridge import Plant, PlantConfig, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIO = ROOT / "scenarios" / "sudden-turn.toml"
+SCENARIO = ROOT / "sim_bridge" / "data" / "sudden-turn.toml"
 TLOG_PX4 = ROOT / "tests" / "data" / "px4-sitl-v1.14-offboard.tlog"
 BODY_VEL_YAWRATE = 0x05C7
 KEY = bytes(range(32))

@@ -169,7 +169,7 @@ async def test_detections_on_a_second_endpoint_track_the_turn() -> None:
     )
     relay_port = relay_t.get_extra_info("sockname")[1]
     try:
-        flight = await fly(load_scenario(ROOT / "scenarios" / "sudden-turn.toml"), cfg, "px4",
+        flight = await fly(load_scenario(ROOT / "sim_bridge" / "data" / "sudden-turn.toml"), cfg, "px4",
                            lockstep=True, detections=f"udpin://127.0.0.1:{det_port}",
                            plant_out_extra=(f"127.0.0.1:{relay_port}",))  # fmt: skip
     finally:

@@ -20,6 +20,7 @@ from sim_bridge.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
+SUDDEN_TURN = ROOT / "sim_bridge" / "data" / "sudden-turn.toml"
 TEST_SCENARIOS = Path(__file__).parent / "scenarios"
 
 
@@ -45,7 +46,7 @@ async def test_sudden_turn_keeps_d_in_R_to_R_plus_Rmax_and_e2_within_theta_max(
     autopilot: str, tmp_path: Path
 ) -> None:
     cfg = paper_config()
-    flight = await fly(load_scenario(SCENARIOS / "sudden-turn.toml"), cfg, autopilot, lockstep=True,
+    flight = await fly(load_scenario(SUDDEN_TURN), cfg, autopilot, lockstep=True,
                        log_dir=tmp_path)  # fmt: skip
     r = flight.report
     e3 = r["alignment_error_rad"]["max_abs"]  # < pi/2: behind the target (Property 1)

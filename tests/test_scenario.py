@@ -22,7 +22,10 @@ speed = 5.0
 """
 
 
-@pytest.mark.parametrize("path", sorted((ROOT / "scenarios").glob("*.toml")), ids=lambda p: p.stem)
+SHIPPED = sorted([*(ROOT / "scenarios").glob("*.toml"), *(ROOT / "sim_bridge" / "data").glob("*.toml")])
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=lambda p: p.stem)
 def test_every_shipped_scenario_loads(path):
     s = load_scenario(path)
     assert s.name == path.stem
