@@ -20,10 +20,9 @@ from companion.mavlink.decode import (
 )
 from companion.mavlink.wire import mavlink2
 from companion.values import CameraConfig, Measurement
-from sim_bridge.models.camera import project
+from sim_bridge.models.camera import Camera, project
 from sim_bridge.models.gimbal import GimbalPose, camera_to_ned, quaternion
 from sim_bridge.models.vehicle import VehicleState
-from sim_bridge.scenario import Camera
 
 CAM = CameraConfig()
 SIM_CAM = Camera()  # same intrinsics as CameraConfig's defaults
