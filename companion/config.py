@@ -314,42 +314,7 @@ PREDICTIVE_KEYS = {
         1000.0,
     ),
 }
-CAMERA_KEYS = {
-    "width_px": Key("integer", "image width", "px", 16, 16384),
-    "height_px": Key("integer", "image height", "px", 16, 16384),
-    "hfov_deg": Key("number", "horizontal field of view", "deg", 1.0, 179.0),
-    "vfov_deg": Key("number", "vertical field of view", "deg", 1.0, 179.0),
-    "pan_deg": Key(
-        "number",
-        "fixed mounting, used when no `GIMBAL_DEVICE_ATTITUDE_STATUS` arrives: pan right of the nose",
-        "deg",
-        -180.0,
-        180.0,
-    ),
-    "tilt_deg": Key("number", "fixed mounting: tilt down from the horizon", "deg", -90.0, 90.0),
-    "noise_px": Key("number", "1-sigma noise of the tracked image point", "px", 0.01, 500.0),
-    "attitude_noise_deg": Key(
-        "number", "1-sigma error of the camera's pointing (gimbal + attitude)", "deg", 0.0, 30.0
-    ),
-    "latency_s": Key(
-        "number",
-        "capture-to-message delay of detections that carry no time (`CAMERA_TRACKING_*`)",
-        "s",
-        0.0,
-        5.0,
-    ),
-    "geo_noise_m": Key(
-        "number", "1-sigma position error of geodetic detections that give no accuracy", "m", 0.01, 1000.0
-    ),
-    "compids": Key(
-        "integers",
-        "component ids allowed to send detections on the vehicle link (100 = `MAV_COMP_ID_CAMERA`)",
-        "",
-        1,
-        255,
-    ),
-}
-_UNDECLARED = {PredictiveParams: PREDICTIVE_KEYS, CameraConfig: CAMERA_KEYS}
+_UNDECLARED = {PredictiveParams: PREDICTIVE_KEYS}
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,8 +1,8 @@
 """The values the core passes between its parts: the target, the vehicle, a measurement, the camera;
 and gravity.
 
-A leaf: it imports nothing of the project, so the law, the estimator, the limits and the
-configuration can all take these types without importing each other.
+A leaf (it imports only the key declarations, companion.config_keys), so the law, the
+estimator, the limits and the configuration can all take these types without importing each other.
 """
 
 from __future__ import annotations
@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from companion.config_keys import integer, integers, number
 
 GRAVITY_M_S2 = 9.80665  # standard gravity
 
@@ -76,14 +78,28 @@ class Measurement:
 
 @dataclass(frozen=True, slots=True)
 class CameraConfig:
-    width_px: int = 1280
-    height_px: int = 720
-    hfov_deg: float = 80.0
-    vfov_deg: float = 50.0
-    pan_deg: float = 0.0  # fixed mounting: right of the nose
-    tilt_deg: float = 45.0  # fixed mounting: down from the horizon
-    noise_px: float = 2.0  # 1-sigma pixel noise of the tracker's point
-    attitude_noise_deg: float = 1.0  # 1-sigma error of the camera's pointing
-    latency_s: float = 0.05  # capture-to-message delay of messages with no time field
-    geo_noise_m: float = 1.0  # 1-sigma position error used when h_acc is not given
-    compids: tuple[int, ...] = (100,)  # components allowed to send detections (100 = CAMERA)
+    """The camera: its image, its fixed mounting and its noise; the [camera] keys."""
+
+    width_px: int = integer(1280, 16, 16384, "image width", "px")
+    height_px: int = integer(720, 16, 16384, "image height", "px")
+    hfov_deg: float = number(80.0, "deg", 1.0, 179.0, "horizontal field of view")
+    vfov_deg: float = number(50.0, "deg", 1.0, 179.0, "vertical field of view")
+    pan_deg: float = number(
+        0.0, "deg", -180.0, 180.0,
+        "fixed mounting, used when no `GIMBAL_DEVICE_ATTITUDE_STATUS` arrives: pan right of the nose",
+    )  # fmt: skip
+    tilt_deg: float = number(45.0, "deg", -90.0, 90.0, "fixed mounting: tilt down from the horizon")
+    noise_px: float = number(2.0, "px", 0.01, 500.0, "1-sigma noise of the tracked image point")
+    attitude_noise_deg: float = number(
+        1.0, "deg", 0.0, 30.0, "1-sigma error of the camera's pointing (gimbal + attitude)"
+    )
+    latency_s: float = number(
+        0.05, "s", 0.0, 5.0, "capture-to-message delay of detections that carry no time (`CAMERA_TRACKING_*`)"
+    )
+    geo_noise_m: float = number(
+        1.0, "m", 0.01, 1000.0, "1-sigma position error of geodetic detections that give no accuracy"
+    )
+    compids: tuple[int, ...] = integers(
+        (100,), 1, 255,
+        "component ids allowed to send detections on the vehicle link (100 = `MAV_COMP_ID_CAMERA`)",
+    )  # fmt: skip
