@@ -1,0 +1,227 @@
+"""The tracker's parts, each on its own: the mode machine, the control step, the report, the
+gimbal pointer and the detection intake (companion.tracking). Pure objects, no sockets."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from companion import events as ev
+from companion.actions import GimbalPoint, GimbalTake, NamedValues, Notice, RequestMode
+from companion.config import Config
+from companion.estimation.estimator import Estimate, EstimatorParams, TargetEstimator
+from companion.mavlink.decode import Decoder
+from companion.mavlink.wire import mavlink2
+from companion.tracking.control_step import ControlStep
+from companion.tracking.counters import TrackerCounters
+from companion.tracking.gimbal import GIMBAL_PERIOD_S, GimbalPointer
+from companion.tracking.intake import DetectionIntake
+from companion.tracking.modes import Mode, ModeMachine
+from companion.tracking.report import StepReport
+from companion.values import TargetState, VehiclePose
+
+CFG = Config()
+OFFBOARD = ev.VehicleMode("px4", "OFFBOARD", is_offboard=True, armed=True)
+HOLD = ev.VehicleMode("px4", "AUTO.LOITER", is_offboard=False, armed=True)
+GUIDED = ev.VehicleMode("ardupilot", "GUIDED", is_offboard=True, armed=True)
+
+
+def estimate(t_s: float, last_update_s: float, north: float = 20.0, lost: bool = False) -> Estimate:
+    target = TargetState(north, 0.0, 0.0, 5.0, 0.0)
+    return Estimate(t_s, target, np.eye(5) * 0.1, 1.0, lost, True, last_update_s)
+
+
+def streaming(engage: bool = True, autopilot: str = "auto") -> ModeMachine:
+    mm = ModeMachine(CFG.tracker, autopilot, engage)
+    mm.on_heartbeat(ev.Heartbeat(HOLD), 0.0, have_state=False)
+    mm.on_state(0.0, has_attitude=True)
+    return mm
+
+
+# ---- the mode machine ------------------------------------------------------------------
+
+
+def test_the_mode_machine_learns_the_autopilot_from_its_first_heartbeat_and_waits_for_state() -> None:
+    mm = ModeMachine(CFG.tracker, "auto", engage=False)
+    out = mm.on_heartbeat(ev.Heartbeat(GUIDED), 0.0, have_state=False)
+    assert mm.autopilot is not None and mm.autopilot.name == "ardupilot"
+    assert Notice("autopilot is ardupilot") in out
+    assert mm.mode == Mode.WAIT_VEHICLE
+    mm.on_state(0.1, has_attitude=False)
+    assert mm.mode == Mode.WAIT_VEHICLE  # no heading yet: the law cannot run
+    mm.on_state(0.2, has_attitude=True)
+    assert mm.mode == Mode.WAIT_TARGET
+
+
+def test_the_mode_machine_goes_track_coast_hold_as_the_estimate_ages() -> None:
+    mm = streaming()
+    tc = CFG.tracker
+    ages = [(0.0, Mode.TRACK), (tc.detection_timeout_s + 0.1, Mode.COAST), (tc.coast_s + 0.1, Mode.HOLD)]
+    for age_s, want in ages:
+        mode, _ = mm.target_mode(estimate(10.0 + age_s, 10.0), 10.0 + age_s)
+        mm.on_target(mode, None, 10.0 + age_s)
+        assert mm.mode == want
+    assert mm.transitions[-3:] == [("WAIT_TARGET", "TRACK"), ("TRACK", "COAST"), ("COAST", "HOLD")]
+
+
+def test_the_mode_machine_searches_once_per_loss_when_search_s_is_set() -> None:
+    mm = ModeMachine(replace(CFG.tracker, search_s=5.0), "px4", engage=False)
+    mm.on_heartbeat(ev.Heartbeat(HOLD), 0.0, have_state=True)
+    seen = estimate(1.0, 1.0)
+    mm.on_target(Mode.TRACK, seen, 1.0)
+    mode, est = mm.target_mode(None, 10.0)
+    assert (mode, est) == (Mode.SEARCH, None)
+    mm.on_target(mode, est, 10.0)
+    s = mm.search()
+    assert s is not None and s.seen is seen and s.start_t_s == 10.0
+    mode, _ = mm.target_mode(None, 15.5)
+    mm.on_target(mode, None, 15.5)
+    assert mm.mode == Mode.HOLD
+    assert mm.target_mode(None, 16.0)[0] == Mode.HOLD  # searched: HOLD until the car is seen
+
+
+def test_engage_auto_asks_for_offboard_after_streaming_long_enough_and_only_once() -> None:
+    mm = streaming(engage=True, autopilot="px4")
+    mm.on_target(Mode.TRACK, estimate(0.0, 0.0), 0.0)
+    mm.stream_start_t_s = 0.0
+    assert mm.engage(0.5) == []  # PX4 wants setpoints streaming for about a second first
+    assert mm.engage(1.0) == [RequestMode("offboard"), Notice("requesting OFFBOARD")]
+    assert mm.engage(1.1) == []
+    mm.on_heartbeat(ev.Heartbeat(OFFBOARD), 1.2, have_state=True)
+    assert mm.engaged and mm.requested is None
+
+
+def test_a_mode_the_pilot_chose_ends_our_command_and_a_refused_offboard_is_not_asked_again() -> None:
+    mm = streaming(engage=True, autopilot="px4")
+    mm.on_heartbeat(ev.Heartbeat(OFFBOARD), 1.0, have_state=True)
+    assert mm.engaged
+    out = mm.on_heartbeat(ev.Heartbeat(HOLD), 2.0, have_state=True)
+    assert mm.mode == Mode.PILOT and not mm.engaged
+    assert any(isinstance(a, Notice) and a.severity == 4 for a in out)
+    mm2 = streaming(engage=True, autopilot="px4")
+    mm2.on_command_failed(ev.CommandFailed("offboard", "DENIED"))
+    mm2.on_target(Mode.TRACK, estimate(0.0, 0.0), 0.0)
+    mm2.stream_start_t_s = 0.0
+    assert mm2.engage(5.0) == []
+
+
+def test_bring_up_holds_engagement_until_it_is_done_and_then_engages_in_guided() -> None:
+    mm = ModeMachine(CFG.tracker, "ardupilot", engage=False)
+    mm.on_bringup_started()
+    mm.on_heartbeat(ev.Heartbeat(GUIDED), 0.0, have_state=True)
+    assert mm.standby and not mm.engaged and not mm.streams()
+    mm.on_bringup_done()
+    assert mm.engage_auto and mm.requested == "offboard" and mm.streams()
+    mm.on_heartbeat(ev.Heartbeat(GUIDED), 1.0, have_state=True)
+    assert mm.engaged
+
+
+def test_silence_past_the_link_timeout_is_link_lost_for_good() -> None:
+    mm = streaming(autopilot="px4")
+    mm.on_heartbeat(ev.Heartbeat(OFFBOARD), 1.0, have_state=True)
+    assert mm.on_silence(1.0 + CFG.tracker.link_timeout_s) == []
+    mm.on_silence(1.1 + CFG.tracker.link_timeout_s)
+    assert mm.mode == Mode.LINK_LOST and not mm.engaged
+    mm.on_heartbeat(ev.Heartbeat(OFFBOARD), 10.0, have_state=True)
+    assert mm.mode == Mode.LINK_LOST and not mm.engaged
+
+
+# ---- the control step ------------------------------------------------------------------
+
+
+def state(t_s: float, vn: float = 0.0) -> ev.LocalPosition:
+    return ev.LocalPosition(t_s, round(t_s * 1000), 0.0, 0.0, -10.0, vn, 0.0, 0.0)
+
+
+POSE = VehiclePose(0.0, 0.0, -10.0, 0.0, 0.0, 0.0)
+
+
+def test_the_control_step_flies_the_law_toward_a_far_car_within_the_limits_and_stamps_the_state() -> None:
+    cs = ControlStep(CFG, "px4", TrackerCounters())
+    est = estimate(1.0, 1.0, north=40.0)
+    step, _ = cs.step(Mode.TRACK, est, None, state(1.0), POSE, 0.02, height_m=10.0)
+    sp = step.setpoint
+    assert sp.time_boot_ms == 1000
+    assert 0.0 < sp.vx <= CFG.limits.max_speed_m_s  # toward the car, 40 m ahead, R = 10 m
+    assert abs(sp.yaw_rate) <= CFG.limits.max_yaw_rate_rad_s
+    assert step.target == est.target and step.look == est.target
+
+
+def test_the_control_step_without_a_target_holds_still_and_keeps_the_height() -> None:
+    cs = ControlStep(CFG, "px4", TrackerCounters())
+    step, _ = cs.step(Mode.HOLD, None, None, state(1.0), POSE, 0.02, height_m=8.0)
+    sp = step.setpoint
+    assert (sp.vx, sp.vy, sp.yaw_rate) == (0.0, 0.0, 0.0)
+    assert sp.vz == pytest.approx(-min(CFG.vehicle.altitude_gain_1_s * 2.0, CFG.vehicle.max_climb_m_s))
+    assert step.target is None
+
+
+def test_the_control_step_counts_a_law_that_refuses_its_input_and_flies_zero() -> None:
+    counters = TrackerCounters()
+    cs = ControlStep(CFG, "px4", counters)
+    bad = replace(estimate(1.0, 1.0), target=TargetState(math.nan, 0.0, 0.0, 5.0, 0.0))
+    step, _ = cs.step(Mode.TRACK, bad, None, state(1.0), POSE, 0.02, height_m=10.0)
+    assert counters.law_errors == 1
+    assert (step.setpoint.vx, step.setpoint.vy, step.setpoint.yaw_rate) == (0.0, 0.0, 0.0)
+
+
+# ---- the report and the gimbal ---------------------------------------------------------
+
+
+def test_the_report_names_every_field_and_sends_named_values_at_their_rate() -> None:
+    cs = ControlStep(CFG, "px4", TrackerCounters())
+    rep = StepReport(CFG, cs.counters)
+    step, _ = cs.step(Mode.TRACK, estimate(1.0, 1.0, north=25.0), None, state(1.0), POSE, 0.02, 10.0)
+    out = rep.report(1.0, 1000, "TRACK", POSE, step, True, fallbacks=False)
+    rec = rep.last_record
+    assert rec is not None and out[0] is rec
+    assert rec.mode == "TRACK" and rec.engaged and rec.target_north == 25.0
+    assert rec.distance == pytest.approx(25.0, abs=0.1) and rec.e1 == pytest.approx(-15.0, abs=0.1)
+    named = [a for a in out if isinstance(a, NamedValues)]
+    assert [k for k, _ in named[0].values] == ["d", "e1", "e2"]
+    again = rep.report(1.02, 1020, "TRACK", POSE, step, True, fallbacks=True)
+    assert not any(isinstance(a, NamedValues) for a in again)  # 5 Hz: not due 20 ms later
+    later = rep.report(1.2, 1200, "TRACK", POSE, step, True, fallbacks=True)
+    assert [k for k, _ in next(a for a in later if isinstance(a, NamedValues)).values][-1] == "fallbacks"
+
+
+def test_the_gimbal_is_taken_once_and_pointed_down_at_the_look_point_at_10_hz() -> None:
+    g = GimbalPointer()
+    look = TargetState(10.0, 10.0, 0.0, 0.0, 0.0)
+    first = g.point(0.0, POSE, look, height_m=10.0)
+    assert isinstance(first[0], GimbalTake) and isinstance(first[1], GimbalPoint)
+    assert first[1].pitch_rad == pytest.approx(-math.atan2(10.0, math.hypot(10.0, 10.0)))
+    assert first[1].yaw_rad == pytest.approx(math.pi / 4)
+    assert g.point(GIMBAL_PERIOD_S / 2, POSE, look, 10.0) == []
+    assert [type(a) for a in g.point(GIMBAL_PERIOD_S, POSE, look, 10.0)] == [GimbalPoint]
+
+
+# ---- the detection intake --------------------------------------------------------------
+
+
+def follow_target(caps: int) -> ev.FollowTarget | None:
+    msg = mavlink2.MAVLink_follow_target_message(
+        1000, caps, 473977420, 85455940, 488.0, [3.0, 4.0, 0.0], [0.0] * 3, [1.0, 0.0, 0.0, 0.0],
+        [0.0] * 3, [1.0, 1.0, 1.0], 0,
+    )  # fmt: skip
+    e = Decoder().decode(msg)
+    assert e is None or isinstance(e, ev.FollowTarget)
+    return e
+
+
+def test_the_intake_drops_what_it_cannot_place_and_passes_a_placed_fix_to_the_estimator() -> None:
+    counters = TrackerCounters()
+    est = TargetEstimator(EstimatorParams())
+    intake = DetectionIntake(CFG, est, counters)
+    fix = follow_target(0b11)
+    assert fix is not None and follow_target(0) is None  # no position estimate: the decoder drops it
+    intake.on_detection(fix, None)  # no vehicle time yet
+    intake.on_detection(fix, 1.0)  # no home yet
+    assert counters.detections_dropped == 2
+    intake.set_home(ev.HomePosition(47.397742, 8.545594, 488.0, 0.0, 0.0, 0.0))
+    intake.add_pose(1.0, POSE)
+    intake.on_detection(fix, 1.0)
+    assert counters.detections == 1 and est.track_time_s is not None
