@@ -251,6 +251,7 @@ class Plant:
         self._wall_elapsed_s = 0.0
         self._datagrams_this_step = 0
         self._ping_seq = 0
+        self._builders = self._stream_builders()
 
     # --- public API ----------------------------------------------------------------------
     async def start(self, trace_path: str | Path | None = None) -> None:
@@ -489,154 +490,156 @@ class Plant:
 
     def _build(self, name: str) -> list[tuple[int, Any]]:
         """The message(s) of one stream now, with the component that sends each."""
-        mav = self._mav
-        ap = self.autopilot
-        st = self.vehicle.state
-        ms = self.clock.time_boot_ms
-        us = ms * 1000
-        if name == "HEARTBEAT":
-            return [
-                (
-                    COMPID_AUTOPILOT,
-                    mav.heartbeat_encode(
-                        mavlink.MAV_TYPE_QUADROTOR,
-                        ap.mav_autopilot,
-                        ap.base_mode(),
-                        ap.custom_mode(),
-                        ap.system_status(),
-                    ),
-                ),
-                (
-                    COMPID_CAMERA,
-                    mav.heartbeat_encode(
-                        mavlink.MAV_TYPE_CAMERA, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
-                    ),
-                ),
-                (
-                    COMPID_GIMBAL,
-                    mav.heartbeat_encode(
-                        mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
-                    ),
-                ),
-            ]
-        if name == "ATTITUDE":
-            att_ms = self.clock.attitude_time_boot_ms
-            rates = (st.roll_rate, st.pitch_rate, st.yaw_rate)
-            return [(COMPID_AUTOPILOT, mav.attitude_encode(att_ms, st.roll, st.pitch, st.yaw, *rates))]
-        if name == "ATTITUDE_QUATERNION":
-            q = quaternion(body_to_ned(st.roll, st.pitch, st.yaw))
-            rates = (st.roll_rate, st.pitch_rate, st.yaw_rate)
-            att_ms = self.clock.attitude_time_boot_ms
-            return [(COMPID_AUTOPILOT, mav.attitude_quaternion_encode(att_ms, *q, *rates))]
-        if name == "LOCAL_POSITION_NED":
-            vd = ap.reported_vd_m_s  # what the autopilot believes (PX4's estimate drifts)
-            lpn = mav.local_position_ned_encode(ms, st.north, st.east, st.down, st.vn, st.ve, vd)
-            return [(COMPID_AUTOPILOT, lpn)]
-        if name == "GLOBAL_POSITION_INT":
-            lat, lon, alt = self.world.vehicle_geodetic()
-            hdg = round(math.degrees(st.yaw) % 360.0 * 100.0) % 36000
-            return [
-                (
-                    COMPID_AUTOPILOT,
-                    mav.global_position_int_encode(
-                        ms,
-                        round(lat * 1e7),
-                        round(lon * 1e7),
-                        round(alt * 1000.0),
-                        round(-st.down * 1000.0),
-                        round(st.vn * 100.0),
-                        round(st.ve * 100.0),
-                        round(ap.reported_vd_m_s * 100.0),
-                        hdg,
-                    ),
-                )
-            ]
-        if name == "GPS_RAW_INT":
-            lat, lon, alt = self.world.vehicle_geodetic()
-            cog = round(math.degrees(math.atan2(st.ve, st.vn)) % 360.0 * 100.0) % 36000
-            return [
-                (
-                    COMPID_AUTOPILOT,
-                    mav.gps_raw_int_encode(
-                        us,
-                        mavlink.GPS_FIX_TYPE_3D_FIX,
-                        round(lat * 1e7),
-                        round(lon * 1e7),
-                        round(alt * 1000.0),
-                        80,
-                        120,
-                        round(math.hypot(st.vn, st.ve) * 100.0),
-                        cog,
-                        12,
-                    ),
-                )
-            ]
-        if name == "SYS_STATUS":
-            ready = ap.prearm_ready_s is not None and self.clock.t_s >= ap.prearm_ready_s
-            health = _SENSORS | (mavlink.MAV_SYS_STATUS_PREARM_CHECK if ready else 0)
-            return [
-                (
-                    COMPID_AUTOPILOT,
-                    mav.sys_status_encode(_SENSORS, _SENSORS, health, 200, 16200, -1, 90, 0, 0, 0, 0, 0, 0),
-                )
-            ]
-        if name == "EXTENDED_SYS_STATE":
-            return [
-                (
-                    COMPID_AUTOPILOT,
-                    mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, ap.landed_state()),
-                )
-            ]
-        if name == "HOME_POSITION":
-            hn, he = ap.home_ne
-            lat, lon, alt = self.world.geodetic(hn, he, 0.0)
-            return [
-                (
-                    COMPID_AUTOPILOT,
-                    mav.home_position_encode(
-                        round(lat * 1e7),
-                        round(lon * 1e7),
-                        round(alt * 1000.0),
-                        hn,
-                        he,
-                        0.0,
-                        (1.0, 0.0, 0.0, 0.0),
-                        0.0,
-                        0.0,
-                        0.0,
-                        us,
-                    ),
-                )
-            ]
-        if name == "EKF_STATUS_REPORT":
-            return [(COMPID_AUTOPILOT, mav.ekf_status_report_encode(_EKF_GOOD, 0.01, 0.01, 0.01, 0.01, 0.0))]
-        if name == "GIMBAL_DEVICE_ATTITUDE_STATUS":
-            p = self.gimbal.pose
-            return [
-                (
-                    COMPID_GIMBAL,
-                    self._gimbal_status(ms, st.roll, st.pitch, p.pan, p.tilt, p.pan_rate, p.tilt_rate),
-                )
-            ]
-        if name == "TIMESYNC":
-            # PX4 asks every link for its time (tc1 = 0) and estimates the offset from replies.
-            return [(COMPID_AUTOPILOT, mav.timesync_encode(0, us * 1000))]
-        if name == "PING":
-            self._ping_seq += 1
-            return [(COMPID_AUTOPILOT, mav.ping_encode(us, self._ping_seq - 1, 0, 0))]
         if name in UNKNOWN_TO_PYMAVLINK:
             msg_id, crc_extra, payload = UNKNOWN_TO_PYMAVLINK[name]
-            return [(COMPID_AUTOPILOT, _RawMessage(msg_id, name, crc_extra, payload(us)))]
-        if name == "AUTOPILOT_VERSION":
-            return [
-                (
-                    COMPID_AUTOPILOT,
-                    mav.autopilot_version_encode(
-                        _CAPABILITIES, ap.flight_sw_version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1
-                    ),
-                )
-            ]
-        raise KeyError(name)
+            return [(COMPID_AUTOPILOT, _RawMessage(msg_id, name, crc_extra, payload(self._time_boot_us)))]
+        return self._builders[name]()
+
+    def _stream_builders(self) -> dict[str, Callable[[], list[tuple[int, Any]]]]:
+        """Each stream's builder (UNKNOWN_TO_PYMAVLINK's are packed raw by _build)."""
+        return {
+            "HEARTBEAT": self._heartbeats,
+            "ATTITUDE": self._attitude,
+            "ATTITUDE_QUATERNION": self._attitude_quaternion,
+            "LOCAL_POSITION_NED": self._local_position_ned,
+            "GLOBAL_POSITION_INT": self._global_position_int,
+            "GPS_RAW_INT": self._gps_raw_int,
+            "SYS_STATUS": self._sys_status,
+            "EXTENDED_SYS_STATE": self._extended_sys_state,
+            "HOME_POSITION": self._home_position,
+            "EKF_STATUS_REPORT": self._ekf_status_report,
+            "GIMBAL_DEVICE_ATTITUDE_STATUS": self._gimbal_device_attitude_status,
+            "TIMESYNC": self._timesync,
+            "PING": self._ping,
+            "AUTOPILOT_VERSION": self._autopilot_version,
+        }
+
+    @property
+    def _time_boot_us(self) -> int:
+        return self.clock.time_boot_ms * 1000
+
+    def _heartbeats(self) -> list[tuple[int, Any]]:
+        """One HEARTBEAT per component: the autopilot's, the camera's, the gimbal's."""
+        mav, ap = self._mav, self.autopilot
+        autopilot = mav.heartbeat_encode(
+            mavlink.MAV_TYPE_QUADROTOR, ap.mav_autopilot, ap.base_mode(), ap.custom_mode(), ap.system_status()
+        )
+        camera = mav.heartbeat_encode(
+            mavlink.MAV_TYPE_CAMERA, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+        )
+        gimbal = mav.heartbeat_encode(
+            mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
+        )
+        return [(COMPID_AUTOPILOT, autopilot), (COMPID_CAMERA, camera), (COMPID_GIMBAL, gimbal)]
+
+    def _attitude(self) -> list[tuple[int, Any]]:
+        st = self.vehicle.state
+        rates = (st.roll_rate, st.pitch_rate, st.yaw_rate)
+        att_ms = self.clock.attitude_time_boot_ms
+        return [(COMPID_AUTOPILOT, self._mav.attitude_encode(att_ms, st.roll, st.pitch, st.yaw, *rates))]
+
+    def _attitude_quaternion(self) -> list[tuple[int, Any]]:
+        st = self.vehicle.state
+        q = quaternion(body_to_ned(st.roll, st.pitch, st.yaw))
+        rates = (st.roll_rate, st.pitch_rate, st.yaw_rate)
+        att_ms = self.clock.attitude_time_boot_ms
+        return [(COMPID_AUTOPILOT, self._mav.attitude_quaternion_encode(att_ms, *q, *rates))]
+
+    def _local_position_ned(self) -> list[tuple[int, Any]]:
+        st = self.vehicle.state
+        vd = self.autopilot.reported_vd_m_s  # what the autopilot believes (PX4's estimate drifts)
+        ms = self.clock.time_boot_ms
+        msg = self._mav.local_position_ned_encode(ms, st.north, st.east, st.down, st.vn, st.ve, vd)
+        return [(COMPID_AUTOPILOT, msg)]
+
+    def _global_position_int(self) -> list[tuple[int, Any]]:
+        st = self.vehicle.state
+        lat, lon, alt = self.world.vehicle_geodetic()
+        hdg_cdeg = round(math.degrees(st.yaw) % 360.0 * 100.0) % 36000
+        msg = self._mav.global_position_int_encode(
+            self.clock.time_boot_ms,
+            round(lat * 1e7),
+            round(lon * 1e7),
+            round(alt * 1000.0),
+            round(-st.down * 1000.0),
+            round(st.vn * 100.0),
+            round(st.ve * 100.0),
+            round(self.autopilot.reported_vd_m_s * 100.0),
+            hdg_cdeg,
+        )
+        return [(COMPID_AUTOPILOT, msg)]
+
+    def _gps_raw_int(self) -> list[tuple[int, Any]]:
+        st = self.vehicle.state
+        lat, lon, alt = self.world.vehicle_geodetic()
+        cog_cdeg = round(math.degrees(math.atan2(st.ve, st.vn)) % 360.0 * 100.0) % 36000
+        msg = self._mav.gps_raw_int_encode(
+            self._time_boot_us,
+            mavlink.GPS_FIX_TYPE_3D_FIX,
+            round(lat * 1e7),
+            round(lon * 1e7),
+            round(alt * 1000.0),
+            80,  # eph, cm
+            120,  # epv, cm
+            round(math.hypot(st.vn, st.ve) * 100.0),
+            cog_cdeg,
+            12,  # satellites visible
+        )
+        return [(COMPID_AUTOPILOT, msg)]
+
+    def _sys_status(self) -> list[tuple[int, Any]]:
+        ap = self.autopilot
+        ready = ap.prearm_ready_s is not None and self.clock.t_s >= ap.prearm_ready_s
+        health = _SENSORS | (mavlink.MAV_SYS_STATUS_PREARM_CHECK if ready else 0)
+        msg = self._mav.sys_status_encode(_SENSORS, _SENSORS, health, 200, 16200, -1, 90, 0, 0, 0, 0, 0, 0)
+        return [(COMPID_AUTOPILOT, msg)]
+
+    def _extended_sys_state(self) -> list[tuple[int, Any]]:
+        landed = self.autopilot.landed_state()
+        msg = self._mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
+        return [(COMPID_AUTOPILOT, msg)]
+
+    def _home_position(self) -> list[tuple[int, Any]]:
+        hn, he = self.autopilot.home_ne
+        lat, lon, alt = self.world.geodetic(hn, he, 0.0)
+        msg = self._mav.home_position_encode(
+            round(lat * 1e7),
+            round(lon * 1e7),
+            round(alt * 1000.0),
+            hn,
+            he,
+            0.0,
+            (1.0, 0.0, 0.0, 0.0),
+            0.0,
+            0.0,
+            0.0,
+            self._time_boot_us,
+        )
+        return [(COMPID_AUTOPILOT, msg)]
+
+    def _ekf_status_report(self) -> list[tuple[int, Any]]:
+        msg = self._mav.ekf_status_report_encode(_EKF_GOOD, 0.01, 0.01, 0.01, 0.01, 0.0)
+        return [(COMPID_AUTOPILOT, msg)]
+
+    def _gimbal_device_attitude_status(self) -> list[tuple[int, Any]]:
+        st, p = self.vehicle.state, self.gimbal.pose
+        ms = self.clock.time_boot_ms
+        msg = self._gimbal_status(ms, st.roll, st.pitch, p.pan, p.tilt, p.pan_rate, p.tilt_rate)
+        return [(COMPID_GIMBAL, msg)]
+
+    def _timesync(self) -> list[tuple[int, Any]]:
+        # PX4 asks every link for its time (tc1 = 0) and estimates the offset from replies.
+        return [(COMPID_AUTOPILOT, self._mav.timesync_encode(0, self._time_boot_us * 1000))]
+
+    def _ping(self) -> list[tuple[int, Any]]:
+        self._ping_seq += 1
+        return [(COMPID_AUTOPILOT, self._mav.ping_encode(self._time_boot_us, self._ping_seq - 1, 0, 0))]
+
+    def _autopilot_version(self) -> list[tuple[int, Any]]:
+        msg = self._mav.autopilot_version_encode(
+            _CAPABILITIES, self.autopilot.flight_sw_version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1
+        )
+        return [(COMPID_AUTOPILOT, msg)]
 
     def _gimbal_status(
         self, ms: int, roll: float, pitch: float, pan: float, tilt: float, pan_rate: float, tilt_rate: float
