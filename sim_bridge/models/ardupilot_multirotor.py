@@ -236,15 +236,22 @@ class ArduCopterMultirotor(InnerLoop):
         return self.vehicle.state
 
     def _control(self, demand: VelocityDemand, dt_s: float) -> None:
-        p = self.params
-        st = self.vehicle.state
-        g = GRAVITY_M_S2
+        """One control period: the NE path and its controller, the vertical axis, the attitude."""
+        cmd_n, cmd_e = demand.vn, demand.ve
+        if self.params.max_speed_m_s is not None:
+            cmd_n, cmd_e, _ = _limit_length(cmd_n, cmd_e, self.params.max_speed_m_s)
+        self._input_vel_accel_ne(cmd_n, cmd_e, dt_s)
+        acc_n, acc_e = self._update_ne_controller(dt_s)
+        self._cmd.thrust_m_s2 = self._vertical_thrust(demand.vd, dt_s)
+        z_tgt = self._shape_attitude_target(acc_n, acc_e, demand.yaw_rate, dt_s)
+        self._run_attitude_controller(z_tgt, dt_s)
+
+    def _input_vel_accel_ne(self, cmd_n: float, cmd_e: float, dt_s: float) -> None:
+        """input_vel_accel_NE: advance the path (held back along a saturated axis), then shape its
+        acceleration toward the commanded velocity (cmd_n, cmd_e), m/s."""
+        p, st = self.params, self.vehicle.state
         accel_max = p.WPNAV_ACCEL / 100.0
         jerk_max = p.PSC_JERK_XY
-        cmd_n, cmd_e = demand.vn, demand.ve
-        if p.max_speed_m_s is not None:
-            cmd_n, cmd_e, _ = _limit_length(cmd_n, cmd_e, p.max_speed_m_s)
-        # input_vel_accel_NE: advance the path, then shape its acceleration toward the command.
         pd, vd, ad, lim = self._pos_des, self._vel_des, self._acc_des, self._limit
         limited = lim[0] != 0.0 or lim[1] != 0.0
         dpn = vd[0] * dt_s + 0.5 * ad[0] * dt_s * dt_s
@@ -271,7 +278,13 @@ class ArduCopterMultirotor(InnerLoop):
         dan, dae, _ = _limit_length(an - ad[0], ae - ad[1], jerk_max * dt_s)
         ad[0] += dan
         ad[1] += dae
-        # update_NE_controller: position P (bounded error), velocity PID, the path's acceleration.
+
+    def _update_ne_controller(self, dt_s: float) -> tuple[float, float]:
+        """update_NE_controller: position P (bounded error), velocity PID, plus the path's
+        acceleration, limited by the lean angle; the NE acceleration demand, m/s^2."""
+        p, st = self.params, self.vehicle.state
+        accel_max = p.WPNAV_ACCEL / 100.0
+        pd, vd, ad, lim = self._pos_des, self._vel_des, self._acc_des, self._limit
         corr_speed = p.WPNAV_SPEED / 100.0
         err_max = _inv_sqrt_controller(corr_speed, p.PSC_POSXY_P, accel_max)
         en, ee, cut = _limit_length(pd[0] - st.north, pd[1] - st.east, err_max)
@@ -283,11 +296,17 @@ class ArduCopterMultirotor(InnerLoop):
         acc_n += ad[0]
         acc_e += ad[1]
         lean_max = math.radians(p.ANGLE_MAX / 100.0)
-        acc_n, acc_e, saturated = limit_accel_xy(vd[0], vd[1], acc_n, acc_e, g * math.tan(lean_max))
+        lean_accel_max = GRAVITY_M_S2 * math.tan(lean_max)
+        acc_n, acc_e, saturated = limit_accel_xy(vd[0], vd[1], acc_n, acc_e, lean_accel_max)
         lim[0], lim[1] = (acc_n, acc_e) if saturated else (0.0, 0.0)
-        # Vertical: shape the climb command, hold the path's altitude, boost by the actual tilt.
+        return acc_n, acc_e
+
+    def _vertical_thrust(self, vd_demand_m_s: float, dt_s: float) -> float:
+        """Shape the climb command, hold the path's altitude, boost by the actual tilt; the
+        thrust, m/s^2."""
+        p, st = self.params, self.vehicle.state
         up_max, dn_max = p.WPNAV_SPEED_UP / 100.0, p.WPNAV_SPEED_DN / 100.0
-        vd_cmd = min(max(demand.vd, -up_max), dn_max)
+        vd_cmd = min(max(vd_demand_m_s, -up_max), dn_max)
         az_max = p.WPNAV_ACCEL_Z / 100.0
         self._down_des += self._vd_des * dt_s + 0.5 * self._ad_des * dt_s * dt_s
         self._vd_des += self._ad_des * dt_s
@@ -296,11 +315,16 @@ class ArduCopterMultirotor(InnerLoop):
         self._ad_des += min(max(az - self._ad_des, -p.PSC_JERK_Z * dt_s), p.PSC_JERK_Z * dt_s)
         vz_target = sqrt_controller(self._down_des - st.down, p.PSC_POSZ_P, az_max, dt_s) + self._vd_des
         a_down = p.PSC_VELZ_P * (vz_target - st.vd) + self._ad_des
-        thrust = (g - a_down) / max(math.cos(st.roll) * math.cos(st.pitch), 0.5)
-        # AC_AttitudeControl: advance the target attitude by its shaped rates, shape them anew
-        # toward the thrust vector (input_shaping_angle) and the heading rate (slewed at
-        # ATC_ACCEL_Y_MAX), then attitude_controller_run_quat: the target's rates plus a square
-        # root controller (ATC_ANG_*_P) on the error from the airframe to the target.
+        return (GRAVITY_M_S2 - a_down) / max(math.cos(st.roll) * math.cos(st.pitch), 0.5)
+
+    def _shape_attitude_target(
+        self, acc_n: float, acc_e: float, yaw_rate_rad_s: float, dt_s: float
+    ) -> tuple[float, float, float]:
+        """AC_AttitudeControl's input shaping: advance the target attitude by its shaped rates,
+        shape them anew toward the thrust vector of (acc_n, acc_e) (input_shaping_angle) and the
+        heading rate (slewed at ATC_ACCEL_Y_MAX). Returns the advanced target's z axis, NED."""
+        p = self.params
+        g = GRAVITY_M_S2
         tgt, w = self._att_target, self._ang_vel
         dr, dp, dy = Rotation(tgt[0], tgt[1], 0.0).euler_rates(w[0], w[1], w[2])
         tgt[0] += dr * dt_s
@@ -317,21 +341,29 @@ class ArduCopterMultirotor(InnerLoop):
         acc_y = math.radians(p.ATC_ACCEL_Y_MAX / 100.0)
         w[0] = _slew(w[0], sqrt_controller(ex, tc, acc_r, dt_s), acc_r * dt_s)
         w[1] = _slew(w[1], sqrt_controller(ey, tc, acc_p, dt_s), acc_p * dt_s)
-        w[2] = _slew(w[2], demand.yaw_rate, acc_y * dt_s)
+        w[2] = _slew(w[2], yaw_rate_rad_s, acc_y * dt_s)
         if p.ATC_RATE_Y_MAX > 0.0:
             y_max = math.radians(p.ATC_RATE_Y_MAX)
             w[2] = min(max(w[2], -y_max), y_max)
+        return z_tgt
+
+    def _run_attitude_controller(self, z_tgt: tuple[float, float, float], dt_s: float) -> None:
+        """attitude_controller_run_quat: the target's shaped rates plus a square-root controller
+        (ATC_ANG_*_P) on the error from the airframe to the target (z axis z_tgt), into the rate
+        command."""
+        p, st = self.params, self.vehicle.state
+        tgt, w = self._att_target, self._ang_vel
         att = Rotation(st.roll, st.pitch, st.yaw)
         ex, ey, ez = tilt_error(att.z_axis(), z_tgt)
         ex, ey, _ = att.to_body(ex, ey, ez)
         yaw_err = math.remainder(tgt[2] - st.yaw, 2.0 * math.pi)
+        acc_r, acc_y = math.radians(p.ATC_ACCEL_R_MAX / 100.0), math.radians(p.ATC_ACCEL_Y_MAX / 100.0)
         rp_lim = min(max(acc_r / 2.0, ACCEL_RP_CONTROLLER_MIN), ACCEL_RP_CONTROLLER_MAX)
         y_lim = min(max(acc_y / 2.0, ACCEL_Y_CONTROLLER_MIN), ACCEL_Y_CONTROLLER_MAX)
         cmd = self._cmd
         cmd.roll_rate = w[0] + sqrt_controller(ex, p.ATC_ANG_RLL_P, rp_lim, dt_s)
         cmd.pitch_rate = w[1] + sqrt_controller(ey, p.ATC_ANG_PIT_P, rp_lim, dt_s)
         cmd.yaw_rate = w[2] + sqrt_controller(yaw_err, p.ATC_ANG_YAW_P, y_lim, dt_s)
-        cmd.thrust_m_s2 = thrust
 
     def _pid_vel(self, error: tuple[float, float], dt_s: float) -> tuple[float, float]:
         """AC_PID_2D update_all on the velocity error (filtered error and derivative, I held along
