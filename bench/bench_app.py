@@ -57,8 +57,10 @@ import psutil
 # bench/soak.py (a sibling script) writes the app's config for a plant scenario
 from soak import app_config_text, free_udp_port
 
-from companion.commands.demo import DEFAULT_SCENARIO, PAPER_CONFIG, fly
+from companion.commands.demo import DEFAULT_SCENARIO
 from companion.config import load_config
+from companion.evaluation.bounds import PAPER_CONFIG
+from companion.evaluation.flight import Flight, fly
 from sim_bridge import Plant, PlantConfig, Scenario, load_scenario
 from sim_bridge.autopilot import SetpointIn
 from sim_bridge.clock import PlantClock
@@ -382,7 +384,7 @@ async def lockstep_speedup(work: Path) -> dict[str, Any]:
     scenario = load_scenario(find_scenario(DEFAULT_SCENARIO))
     cfg = replace(cfg, law=replace(cfg.law, R=scenario.R))
     work.mkdir(parents=True, exist_ok=True)
-    flight = await fly(scenario, cfg, "px4", lockstep=True, log_dir=work)
+    flight = await fly(Flight(scenario, cfg, "px4", lockstep=True, log_dir=work))
     wall = flight.report["wall"]
     return {
         "scenario": scenario.name,

@@ -31,7 +31,8 @@ import psutil
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from companion.commands.demo import PAPER_CONFIG, calibrated_camera
+from companion.evaluation.bounds import PAPER_CONFIG
+from companion.evaluation.flight import calibrated_camera
 from companion.values import CameraConfig
 from sim_bridge import Plant, PlantConfig, Scenario, load_scenario
 from sim_bridge.faults import FaultRelay

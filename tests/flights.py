@@ -28,9 +28,10 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.actions import Setpoint
 from companion.app import App
-from companion.commands.demo import PAPER_CONFIG, Bounds, calibrated_camera, violations
 from companion.commands.run import make_app
 from companion.config import Config, load_config
+from companion.evaluation.bounds import PAPER_CONFIG, Bounds, violations
+from companion.evaluation.flight import calibrated_camera
 from companion.telemetry import Telemetry
 from companion.tracker import Tracker, make_estimator
 from sim_bridge import Plant, PlantConfig, Scenario, load_scenario

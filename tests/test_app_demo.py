@@ -9,7 +9,7 @@ import pytest
 from flights import expect_paper_bounds, paper_config
 
 from companion.commands import cli
-from companion.commands.demo import paper_bounds
+from companion.evaluation.bounds import paper_bounds
 from sim_bridge.scenario import find_scenario
 
 ROOT = Path(__file__).resolve().parents[1]

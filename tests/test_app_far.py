@@ -23,9 +23,8 @@ import pytest
 from far_starts import AUTOPILOTS, LAWS, Judge, Rule, Start, band, law_config
 
 from companion.app import Bringup
-from companion.commands.demo import fly
-from companion.commands.plot import TRACE_NAME
 from companion.config import Config
+from companion.evaluation.flight import TRACE_NAME, Flight, fly
 from companion.telemetry import CSV_NAME, read_csv
 from sim_bridge.scenario import Scenario, load_scenario
 
@@ -82,7 +81,7 @@ async def fly_and_judge(
     tmp_path: Path, autopilot: str, law_name: str, scenario: Scenario, **kw: object
 ) -> Judge:
     cfg = config(autopilot, law_name)
-    await fly(scenario, cfg, autopilot, log_dir=tmp_path, **kw)  # type: ignore[arg-type]
+    await fly(Flight(scenario, cfg, autopilot, log_dir=tmp_path, **kw))  # type: ignore[arg-type]
     judge = judged(tmp_path, autopilot, law_name, cfg)
     assert judge.settled and not judge.approach, f"{law_name} on {autopilot}: {judge.verdict()}"
     return judge

@@ -18,9 +18,10 @@ from mavlink_peer import free_udp_port
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion import events as ev
-from companion.commands.demo import PAPER_CONFIG, fly, paper_bounds
 from companion.config import load_config
 from companion.errors import UsageError
+from companion.evaluation.bounds import PAPER_CONFIG, paper_bounds
+from companion.evaluation.flight import Flight, fly
 from companion.mavlink.decode import Decoder
 from companion.mavlink.link import MavlinkLink
 from companion.mavlink.url import Endpoint, parse_url
@@ -169,9 +170,9 @@ async def test_detections_on_a_second_endpoint_track_the_turn() -> None:
     )
     relay_port = relay_t.get_extra_info("sockname")[1]
     try:
-        flight = await fly(load_scenario(ROOT / "scenarios" / "sudden-turn.toml"), cfg, "px4",
-                           lockstep=True, detections=f"udpin://127.0.0.1:{det_port}",
-                           plant_out_extra=(f"127.0.0.1:{relay_port}",))  # fmt: skip
+        flight = await fly(Flight(load_scenario(ROOT / "scenarios" / "sudden-turn.toml"), cfg, "px4",
+                                  lockstep=True, detections=f"udpin://127.0.0.1:{det_port}",
+                                  plant_out_extra=(f"127.0.0.1:{relay_port}",)))  # fmt: skip
     finally:
         relay_t.close()
     counters = flight.app.backend.counters()

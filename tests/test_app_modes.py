@@ -14,8 +14,9 @@ import pytest
 from mavlink_peer import free_udp_port
 
 from companion.app import Bringup
-from companion.commands.demo import PAPER_CONFIG, fly
 from companion.config import Config, load_config
+from companion.evaluation.bounds import PAPER_CONFIG
+from companion.evaluation.flight import Flight, fly
 from companion.telemetry import CSV_NAME, read_csv
 from companion.tracker import Mode
 from sim_bridge import Plant, PlantConfig
@@ -39,7 +40,8 @@ def in_order(transitions: list[tuple[str, str]], wanted: list[tuple[str, str]]) 
 
 async def test_occlusion_coasts_then_holds_then_tracks_again(tmp_path: Path) -> None:
     cfg = config(detection_timeout_s=0.3, coast_s=1.5, search_s=0.0)  # HOLD itself, not SEARCH first
-    flight = await fly(load_scenario(SCEN / "occlusion.toml"), cfg, "px4", lockstep=True, log_dir=tmp_path)
+    occlusion = Flight(load_scenario(SCEN / "occlusion.toml"), cfg, "px4", lockstep=True, log_dir=tmp_path)
+    flight = await fly(occlusion)
     tr = flight.app.tracker
     assert in_order(tr.transitions, [("TRACK", "COAST"), ("COAST", "HOLD"), ("HOLD", "TRACK")])
     assert tr.mode == Mode.TRACK
@@ -67,7 +69,7 @@ async def test_link_drop_goes_link_lost_and_never_re_engages() -> None:
         marks["commands"] = plant.counters["in_COMMAND_LONG"]
         marks["heartbeat_seen_s"] = app.tracker.last_heartbeat_wall_s  # type: ignore[attr-defined]
 
-    flight = await fly(load_scenario(SCEN / "link-drop.toml"), cfg, "px4", speedup=5.0,
+    flight = await fly(Flight(load_scenario(SCEN / "link-drop.toml"), cfg, "px4", speedup=5.0),
                        plant_hook=after_the_link_returns)  # fmt: skip
     tr = flight.app.tracker
     assert tr.mode == Mode.LINK_LOST
@@ -88,7 +90,7 @@ async def test_pilot_takeover_goes_pilot_and_sends_no_further_setpoints(autopilo
         marks["setpoints"] = plant.setpoints_received
         marks["commands"] = plant.counters["in_COMMAND_LONG"]
 
-    flight = await fly(load_scenario(SCEN / "pilot-takeover.toml"), config(), autopilot, speedup=5.0,
+    flight = await fly(Flight(load_scenario(SCEN / "pilot-takeover.toml"), config(), autopilot, speedup=5.0),
                        plant_hook=when_pilot)  # fmt: skip
     tr = flight.app.tracker
     assert tr.mode == Mode.PILOT and not tr.engaged
@@ -168,8 +170,8 @@ async def test_arm_and_takeoff_bring_up_then_tracking(autopilot: str) -> None:
 
     cfg = config()
     scenario = load_scenario(SCEN / "bring-up.toml")
-    flight = await fly(scenario, cfg, autopilot, speedup=5.0, start_airborne=False, engage=False,
-                       bringup=Bringup(10.0, readiness_wait_s=1.0), plant_hook=watch)  # fmt: skip
+    flight = await fly(Flight(scenario, cfg, autopilot, speedup=5.0, start_airborne=False, engage=False,
+                              bringup=Bringup(10.0, readiness_wait_s=1.0)), plant_hook=watch)  # fmt: skip
     tr = flight.app.tracker
     assert marks.get("armed")
     assert tr.engaged and tr.mode == Mode.TRACK

@@ -15,7 +15,8 @@ import pytest
 from flights import assert_setpoints_finite_and_in_limits, expect_paper_bounds, paper_config
 from pymavlink import mavutil
 
-from companion.commands.demo import D_SLACK_M, fly, paper_bounds
+from companion.evaluation.bounds import D_SLACK_M, paper_bounds
+from companion.evaluation.flight import Flight, fly
 from sim_bridge.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,8 +46,8 @@ async def test_sudden_turn_keeps_d_in_R_to_R_plus_Rmax_and_e2_within_theta_max(
     autopilot: str, tmp_path: Path
 ) -> None:
     cfg = paper_config()
-    flight = await fly(load_scenario(SCENARIOS / "sudden-turn.toml"), cfg, autopilot, lockstep=True,
-                       log_dir=tmp_path)  # fmt: skip
+    flight = await fly(Flight(load_scenario(SCENARIOS / "sudden-turn.toml"), cfg, autopilot, lockstep=True,
+                              log_dir=tmp_path))  # fmt: skip
     r = flight.report
     e3 = r["alignment_error_rad"]["max_abs"]  # < pi/2: behind the target (Property 1)
     assert r["offboard_fraction"] == 1.0
@@ -70,7 +71,7 @@ async def test_sudden_turn_keeps_d_in_R_to_R_plus_Rmax_and_e2_within_theta_max(
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 async def test_straight_target_drives_e1_and_e2_to_zero(autopilot: str) -> None:
     cfg = paper_config()
-    r = (await fly(load_scenario(SCENARIOS / "straight.toml"), cfg, autopilot, lockstep=True)).report
+    r = (await fly(Flight(load_scenario(SCENARIOS / "straight.toml"), cfg, autopilot, lockstep=True))).report
     d = r["distance_m"]
     assert d["min"] >= cfg.law.R - D_SLACK_M and d["max"] <= cfg.law.R + D_SLACK_M
     assert d["rms_error"] < 0.05
@@ -83,7 +84,7 @@ async def test_geo_and_follow_target_sources_track_the_turn(source: str) -> None
     cfg = paper_config()
     scenario = load_scenario(TEST_SCENARIOS / f"sudden-turn-{source}.toml")
     assert scenario.camera.source == source
-    flight = await fly(scenario, cfg, "px4", lockstep=True)
+    flight = await fly(Flight(scenario, cfg, "px4", lockstep=True))
     assert flight.app.tracker.counters.detections > 500
     expect_paper_bounds(flight.report, paper_bounds(cfg))
 
@@ -92,8 +93,8 @@ async def test_mavsdk_backend_flies_the_turn_on_px4() -> None:
     cfg = paper_config()
     # MAVSDK stamps setpoints with its own clock, so no lockstep; and the run is wall-clocked,
     # so keep PX4's 1 s offboard timeout at 0.5 s of wall time on a loaded machine.
-    flight = await fly(load_scenario(TEST_SCENARIOS / "turn-32s.toml"), cfg, "px4", speedup=2.0,
-                       backend="mavsdk")  # fmt: skip
+    flight = await fly(Flight(load_scenario(TEST_SCENARIOS / "turn-32s.toml"), cfg, "px4", speedup=2.0,
+                              backend="mavsdk"))  # fmt: skip
     assert flight.app.backend.name == "mavsdk"
     # The MAVSDK path is wall-clocked (MAVSDK's own re-send at 20 Hz besides ours), so the
     # nose lags a little more than on the lockstep path: 0.02 rad (1.1 deg) of slack on e2.

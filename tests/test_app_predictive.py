@@ -19,8 +19,9 @@ os.environ["MAVLINK20"] = "1"
 import pytest
 from flights import assert_setpoints_finite_and_in_limits, short_turn
 
-from companion.commands.demo import fly, paper_bounds, violations
 from companion.config import Config, load_config
+from companion.evaluation.bounds import paper_bounds, violations
+from companion.evaluation.flight import Flight, fly
 from sim_bridge.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,7 +45,7 @@ def predictive_config() -> Config:
 async def fly_predictive(scenario: Scenario, autopilot: str, tmp_path: Path) -> dict[str, Any]:
     cfg = predictive_config()
     flight = await fly(
-        scenario, cfg, autopilot, lockstep=True, log_dir=tmp_path, answer_timeout_s=LOCKSTEP_WAIT_S
+        Flight(scenario, cfg, autopilot, lockstep=True, log_dir=tmp_path, answer_timeout_s=LOCKSTEP_WAIT_S)
     )
     r = flight.report
     assert r["offboard_fraction"] == 1.0

@@ -26,8 +26,8 @@ from mavlink_peer import KEY, UdpSocket
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.app import App
-from companion.commands.demo import Bounds, violations
 from companion.config import Config
+from companion.evaluation.bounds import Bounds, violations
 from sim_bridge import Plant
 from sim_bridge.faults import FaultRelay
 from sim_bridge.scenario import find_scenario, load_scenario

@@ -23,7 +23,7 @@ from mavlink_peer import UdpSocket
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.app import App
-from companion.commands.demo import paper_bounds
+from companion.evaluation.bounds import paper_bounds
 from sim_bridge import Plant
 from sim_bridge.faults import FaultRelay
 

@@ -17,8 +17,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.app import App
 from companion.commands import cli
-from companion.commands.demo import paper_bounds
 from companion.config import Config
+from companion.evaluation.bounds import paper_bounds
 from companion.mavlink import signing
 from sim_bridge import Plant
 from sim_bridge.faults import FaultRelay

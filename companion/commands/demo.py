@@ -12,7 +12,8 @@ on its ideal kinematics; on the calibrated autopilot models the paper's law can 
 By default the plant runs in lockstep with the tracker (each 20 ms step waits for the setpoint
 that answers its state), so a run is deterministic and takes seconds; --speedup N runs the
 plant on the wall clock instead. Ports: the SITL defaults (app 14540, plant 14580) when free,
-else any free port; --port and --plant-port choose.
+else any free port; --port and --plant-port choose. The flight is companion.evaluation.flight's,
+the bounds companion.evaluation.bounds'.
 """
 
 from __future__ import annotations
@@ -23,33 +24,23 @@ import json
 import logging
 import math
 import socket
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
-from companion.app import App, Bringup
 from companion.commands import plot as cmd_plot
-from companion.commands.run import add_common, make_app, setup_logging
-from companion.config import Config, load_config
+from companion.commands.run import add_common, setup_logging
+from companion.config import load_config
 from companion.errors import UsageError
-from companion.values import CameraConfig
-from sim_bridge import Plant, PlantConfig
-from sim_bridge.scenario import Scenario, find_scenario, load_scenario
+from companion.evaluation.bounds import PAPER_CONFIG, paper_bounds, violations
+from companion.evaluation.flight import Flight, fly
+from sim_bridge.scenario import find_scenario, load_scenario
 
 log = logging.getLogger("companion")
 
 DEFAULT_SCENARIO = "sudden-turn"
-PAPER_CONFIG = Path(__file__).resolve().parents[1] / "data" / "paper.toml"  # configs/paper.toml
 PX4_PORTS = (14540, 14580)  # the app's udpin port, the plant's (PX4 SITL's offboard link)
 ARDUPILOT_PORTS = (14550, 5760)  # ArduPilot's UDP out, its TCP SERIAL0 (the app uses UDP)
-# In-view slack: the plant samples every 20 ms; one sample out of view at a frame edge is not a loss.
-MIN_IN_VIEW_FRACTION = 0.99
-# The paper's d in [R, R + R_max] assumes perfect target knowledge. From a camera, the filter
-# needs a few frames to see a turn begin, and in that time the vehicle closes a few cm more
-# than it should (measured: 2-7 cm at the sudden turn's onset). 10 cm of slack, 1% of R.
-D_SLACK_M = 0.1
 MAVSDK_SPEEDUP = 2.0  # the MAVSDK path is wall-clocked; PX4's 1 s offboard timeout = 0.5 s wall
-SIM_POINTING_NOISE_DEG = 0.05  # the plant's angles are exact; keep the covariance well-conditioned
 
 
 def port_free(port: int) -> bool:
@@ -59,139 +50,6 @@ def port_free(port: int) -> bool:
         except OSError:
             return False
     return True
-
-
-@dataclass(frozen=True, slots=True)
-class Bounds:
-    d_min_m: float
-    d_max_m: float
-    e2_max_rad: float
-    in_view_min: float = MIN_IN_VIEW_FRACTION
-
-
-def paper_bounds(cfg: Config) -> Bounds:
-    """LAW.md's bounds, d with D_SLACK_M either side (see D_SLACK_M)."""
-    return Bounds(cfg.law.R - D_SLACK_M, cfg.law.R + cfg.law.R_max + D_SLACK_M, cfg.law.theta_max)
-
-
-def violations(report: dict[str, Any], b: Bounds) -> list[str]:
-    """What in the plant's report breaks the paper's bounds (empty: all hold)."""
-    out = []
-    d = report["distance_m"]
-    if d["min"] is None or d["min"] < b.d_min_m or d["max"] > b.d_max_m:
-        out.append(f"d in [{d['min']}, {d['max']}] m, allowed [{b.d_min_m:g}, {b.d_max_m:g}]")
-    e2 = report["pointing_error_rad"]["max_abs"]
-    if e2 > b.e2_max_rad:
-        out.append(f"|e2| max {e2:.3f} rad > {b.e2_max_rad:.3f}")
-    if report["in_view_fraction"] < b.in_view_min or report["lost_events"] > 0:
-        out.append(
-            f"target in view {report['in_view_fraction']:.3f} of the time, {report['lost_events']} loss(es)"
-        )
-    return out
-
-
-def calibrated_camera(cam: CameraConfig, scenario: Scenario) -> CameraConfig:
-    """The simulated camera as a calibrated one: its intrinsics, mounting and noise known.
-
-    The plant's attitude and gimbal angles are exact, so the pointing error is only what the
-    pixel noise leaves (a real airframe's 1 deg would make the filter needlessly slow here).
-    """
-    c = scenario.camera
-    return replace(
-        cam,
-        width_px=c.width_px,
-        height_px=c.height_px,
-        hfov_deg=c.hfov_deg,
-        vfov_deg=c.vfov_deg,
-        pan_deg=c.pan_deg,
-        tilt_deg=c.tilt_deg,
-        noise_px=max(c.noise_px, 0.1),
-        attitude_noise_deg=SIM_POINTING_NOISE_DEG,
-        latency_s=c.latency_s,
-        geo_noise_m=max(c.noise_m, 0.05),
-    )
-
-
-@dataclass(slots=True)
-class Flight:
-    report: dict[str, Any]
-    app: App
-    plant: Plant
-
-
-async def fly(
-    scenario: Scenario,
-    cfg: Config,
-    autopilot: str = "px4",
-    speedup: float = 10.0,
-    lockstep: bool = False,
-    backend: str = "pymavlink",
-    app_port: int = 0,
-    plant_port: int = 0,
-    log_dir: Path | None = None,
-    detections: str | None = None,
-    live: bool | None = False,
-    engage: bool = True,
-    start_airborne: bool = True,
-    plant_hook: Any = None,
-    bringup: Bringup | None = None,
-    plant_out_extra: tuple[str, ...] = (),
-    answer_timeout_s: float = PlantConfig().answer_timeout_s,
-) -> Flight:
-    """Run the plant and the tracker together to the scenario's end; return the report.
-
-    Port 0 picks a free port. The app listens (udpin) on app_port; the plant listens on
-    plant_port and sends to the app (and to plant_out_extra "host:port"s). plant_hook(plant,
-    app) -> awaitable, if given, runs alongside the flight (tests use it to watch or inject).
-    answer_timeout_s: lockstep's wait for each answer (wall time; a longer one keeps a loaded
-    machine's run deterministic).
-    """
-    if app_port == 0 and backend == "mavsdk":
-        app_port = _free_udp_port()  # MAVSDK cannot tell which port it bound
-    cfg = replace(
-        cfg,
-        vehicle=replace(cfg.vehicle, connect=f"udpin://127.0.0.1:{app_port}", autopilot=autopilot),
-        camera=calibrated_camera(cfg.camera, scenario),
-    )
-    app = make_app(cfg, backend, detections, engage=engage, log_dir=log_dir, bringup=bringup, live=live)
-    app_task = asyncio.get_running_loop().create_task(app.run())
-    started = asyncio.get_running_loop().create_task(app.started.wait())
-    await asyncio.wait({app_task, started}, return_when=asyncio.FIRST_COMPLETED)
-    if app_task.done():
-        started.cancel()
-        app_task.result()  # raises the app's start failure
-        raise RuntimeError("the app stopped before it started")
-    if app_port == 0:
-        app_port = app.backend.vehicle.transport.local_address[1]  # type: ignore[attr-defined]
-    plant = Plant(
-        scenario,
-        PlantConfig(
-            autopilot=autopilot,
-            listen=f"udp:127.0.0.1:{plant_port}",
-            out=(f"127.0.0.1:{app_port}", *plant_out_extra),
-            speedup=speedup,
-            lockstep=lockstep,
-            start_airborne=start_airborne,
-            answer_timeout_s=answer_timeout_s,
-        ),
-    )
-    await plant.start(trace_path=log_dir / cmd_plot.TRACE_NAME if log_dir is not None else None)
-    hook = asyncio.get_running_loop().create_task(plant_hook(plant, app)) if plant_hook is not None else None
-    try:
-        report = await plant.run_until_done()
-    finally:
-        if hook is not None:
-            hook.cancel()
-        app.stop.set()
-        await app_task
-        await plant.stop()
-    return Flight(report, app, plant)
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -216,21 +74,19 @@ def run(args: argparse.Namespace) -> int:
         "demo: scenario %s (%.0f s), %s flavour, %s", scenario.name, scenario.duration_s,
         args.autopilot, "lockstep" if lockstep else f"speed-up {speedup:g}x",
     )  # fmt: skip
-    flight = asyncio.run(
-        fly(
-            scenario,
-            cfg,
-            args.autopilot,
-            speedup or 1.0,
-            lockstep,
-            args.backend,
-            app_port,
-            plant_port,
-            out,
-            live=None,
-        )
+    flight = Flight(
+        scenario,
+        cfg,
+        args.autopilot,
+        lockstep=lockstep,
+        speedup=speedup or 1.0,
+        backend=args.backend,
+        live=None,
+        log_dir=out,
+        app_port=app_port,
+        plant_port=plant_port,
     )
-    report = flight.report
+    report = asyncio.run(fly(flight)).report
     text = json.dumps(report, indent=2)
     print(text)
     (Path(args.report) if args.report else out / "report.json").write_text(text + "\n", encoding="utf-8")

@@ -11,8 +11,8 @@ limits set to the airframe's speed and acceleration, the simulated camera as a c
   steps them), fed the events the app's backend would decode, the MAVLink wire left out. No
   clock: a run is a pure function of its ``RunSpec``, so the same seeds give the same table
   whatever the process, the order or the machine (``--jobs`` and ``--cluster`` agree).
-- ``--plant mavlink``: the app itself (companion.commands.demo.fly, pymavlink backend) against
-  sim_bridge's Plant over UDP, in lockstep (deterministic too, about 10x slower).
+- ``--plant mavlink``: the app itself (a companion.evaluation.flight.Flight, pymavlink backend)
+  against sim_bridge's Plant over UDP, in lockstep (deterministic too, about 10x slower).
 
 Both are measured by the plant's ground truth (sim_bridge.report): in-view fraction (the
 camera model's pinhole on its mount, which here turns with the airframe's roll and pitch too);
@@ -44,6 +44,7 @@ reported beside it but excuses nothing: a vehicle 10 m off need not follow the c
 
 from __future__ import annotations
 
+import asyncio
 import csv
 import io
 import json
@@ -58,8 +59,9 @@ from typing import Any
 
 import numpy as np
 
-from companion.commands.demo import calibrated_camera
 from companion.config import Config, load_config
+from companion.evaluation.flight import Flight, calibrated_camera
+from companion.evaluation.flight import fly as fly_app
 from companion.evaluation.model_plant import ModelPlant
 from companion.evaluation.sources import SOURCES, make_source
 from sim_bridge.models.target import sample_track
@@ -271,14 +273,10 @@ def fly_models(spec: RunSpec, sc: Scenario, cfg: Config, trace: Trace | None = N
 
 def fly_mavlink(spec: RunSpec, sc: Scenario, cfg: Config) -> dict[str, Any]:
     """The run flown by the app over MAVLink against the lockstep Plant; the plant's report."""
-    import asyncio
-
-    from companion.commands.demo import fly as fly_app
-
     if spec.source != "estimator":
         raise ValueError("--plant mavlink flies the app, whose target source is its estimator")
-    flight = fly_app(sc, cfg, spec.autopilot, lockstep=True, answer_timeout_s=MAVLINK_ANSWER_TIMEOUT_S)
-    report = asyncio.run(flight).report
+    flight = Flight(sc, cfg, spec.autopilot, lockstep=True, answer_timeout_s=MAVLINK_ANSWER_TIMEOUT_S)
+    report = asyncio.run(fly_app(flight)).report
     timeouts = report["wall"]["lockstep_timeouts"]
     if timeouts:  # the plant stepped without the app's answer: this run is not reproducible
         print(f"{sc.name} ({spec.autopilot}, {spec.law}): {timeouts} lockstep timeouts", file=sys.stderr)
