@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from companion.control import NAMES, law, make_controller
-from companion.evaluation.harness import RunSpec, fly
+from companion.evaluation.runs import RunSpec, fly
 from companion.values import OwnMotion, TargetState
 from sim_bridge.scenario import load_scenario
 

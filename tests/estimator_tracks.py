@@ -182,7 +182,7 @@ def detections(
     return out
 
 
-# The image path: the suite's camera (scenarios/suite, companion.evaluation.harness._SUITE_CAMERA),
+# The image path: the suite's camera (scenarios/suite, companion.evaluation.manoeuvres._SUITE_CAMERA),
 # fixed to the nose of a vehicle that follows the car at R, and the app's default calibration.
 IMAGE_CAMERA = Camera(source="image", rate_hz=10.0, latency_s=0.08, noise_px=2.0, hfov_deg=80.0,
                       vfov_deg=50.0, pan_deg=0.0, tilt_deg=45.0)  # fmt: skip

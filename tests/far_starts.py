@@ -30,7 +30,7 @@ from functools import cache
 from companion.config import Config, load_config
 from companion.control import CameraView, law, limits, make_controller
 from companion.control.controller import Controller
-from companion.evaluation.harness import SOLVER_BUDGET_MAX_MS
+from companion.evaluation.runs import SOLVER_BUDGET_MAX_MS
 from companion.values import OwnMotion, TargetState
 from sim_bridge.autopilot import FLAVOURS, Autopilot, SetpointIn
 from sim_bridge.autopilot.base import mavlink

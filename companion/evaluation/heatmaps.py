@@ -13,7 +13,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 if TYPE_CHECKING:
-    from companion.evaluation.harness import SummaryRow, Trace
+    from companion.evaluation.runs import Trace
+    from companion.evaluation.summary import SummaryRow
 
 # (metric key, title, scale for display, colour map: high is good -> "viridis", else reversed)
 HEATMAPS = (
