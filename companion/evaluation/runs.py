@@ -42,7 +42,7 @@ class RunSpec:
     max_accel_m_s2: float
     seed: int
     source: str = "estimator"  # one of SOURCES (companion.evaluation.sources)
-    plant: str = "models"  # one of PLANTS (module docstring)
+    plant: str = "models"  # one of PLANTS (the harness's docstring)
     autopilot: str = "px4"  # the plant's flavour, one of AUTOPILOTS
     config: str = ""  # the app's configuration file ("": the defaults, configs/default.toml's)
     search: bool = False  # SEARCH ([tracker] search_s, or SEARCH_ON_S); False: search_s = 0, COAST -> HOLD
@@ -128,7 +128,7 @@ def scenario_for(spec: RunSpec) -> Scenario:
 
 
 def run_config(spec: RunSpec, sc: Scenario) -> Config:
-    """The app's configuration for a run, the same on both plants (module docstring).
+    """The app's configuration for a run, the same on both plants (the harness's docstring).
 
     The two wall-clock failsafes (no HEARTBEAT, no state) are at their widest: in lockstep the
     wall clock is the host's speed, not the flight's, and a loaded host must not fire them (on
