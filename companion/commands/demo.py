@@ -52,7 +52,9 @@ def port_free(port: int) -> bool:
     return True
 
 
-def run(args: argparse.Namespace) -> int:
+def _demo_flight(args: argparse.Namespace, out: Path) -> Flight:
+    """The flight the command line asks for: the scenario with its R, lockstep unless --speedup
+    (or the mavsdk backend), the SITL ports where free, logs in out."""
     cfg = load_config(args.config or PAPER_CONFIG)
     scenario = load_scenario(find_scenario(args.scenario))
     if args.speedup is not None and not (math.isfinite(args.speedup) and 0.1 <= args.speedup <= 1000.0):
@@ -60,25 +62,16 @@ def run(args: argparse.Namespace) -> int:
     speedup = args.speedup
     if speedup is None and args.backend == "mavsdk":
         speedup = MAVSDK_SPEEDUP  # MAVSDK stamps setpoints itself: no lockstep
-    lockstep = speedup is None
-    cfg = replace(cfg, law=replace(cfg.law, R=scenario.R))
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     default_app, default_plant = PX4_PORTS if args.autopilot == "px4" else ARDUPILOT_PORTS
     app_port = args.port if args.port is not None else (default_app if port_free(default_app) else 0)
     plant_port = (
         args.plant_port if args.plant_port is not None else (default_plant if port_free(default_plant) else 0)
     )
-    setup_logging(args.verbose)
-    log.info(
-        "demo: scenario %s (%.0f s), %s flavour, %s", scenario.name, scenario.duration_s,
-        args.autopilot, "lockstep" if lockstep else f"speed-up {speedup:g}x",
-    )  # fmt: skip
-    flight = Flight(
+    return Flight(
         scenario,
-        cfg,
+        replace(cfg, law=replace(cfg.law, R=scenario.R)),
         args.autopilot,
-        lockstep=lockstep,
+        lockstep=speedup is None,
         speedup=speedup or 1.0,
         backend=args.backend,
         live=None,
@@ -86,6 +79,18 @@ def run(args: argparse.Namespace) -> int:
         app_port=app_port,
         plant_port=plant_port,
     )
+
+
+def run(args: argparse.Namespace) -> int:
+    out = Path(args.out)
+    flight = _demo_flight(args, out)
+    scenario, cfg = flight.scenario, flight.config
+    out.mkdir(parents=True, exist_ok=True)
+    setup_logging(args.verbose)
+    log.info(
+        "demo: scenario %s (%.0f s), %s flavour, %s", scenario.name, scenario.duration_s,
+        flight.autopilot, "lockstep" if flight.lockstep else f"speed-up {flight.speedup:g}x",
+    )  # fmt: skip
     report = asyncio.run(fly(flight)).report
     text = json.dumps(report, indent=2)
     print(text)
