@@ -21,6 +21,7 @@ from typing import Any
 
 from companion.app import App, Bringup
 from companion.config import Config
+from companion.mavlink.backend import Backend
 from companion.telemetry import Telemetry
 from companion.tracker import Tracker, make_estimator
 from companion.values import CameraConfig
@@ -46,7 +47,7 @@ class Flight:
     autopilot: str = "px4"  # the plant's flavour, and the app's
     # The plant.
     lockstep: bool = False  # each step waits for the app's answer (answer_timeout_s at most)
-    speedup: float = 10.0  # plant time per wall time off lockstep (and for a plant_freeze's stall)
+    speedup: float = 10.0  # plant time per wall time; in lockstep it only scales a plant_freeze's stall
     start_airborne: bool = True  # at the scenario's altitude, armed, in the hold mode
     answer_timeout_s: float = PlantConfig().answer_timeout_s  # wall time; longer on a loaded machine
     # The app.
@@ -139,7 +140,7 @@ def _make_app(flight: Flight, app_port: int) -> App:
     if flight.backend == "mavsdk":
         from companion.mavlink.mavsdk_backend import MavsdkBackend  # the C++ library loads lazily
 
-        backend: Any = MavsdkBackend(cfg, cfg.vehicle.connect, flight.detections, flight.log_dir)
+        backend: Backend = MavsdkBackend(cfg, cfg.vehicle.connect, flight.detections, flight.log_dir)
     else:
         from companion.mavlink.pymavlink_backend import PymavlinkBackend
 
