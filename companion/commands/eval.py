@@ -124,6 +124,23 @@ def _scenario_files(names: list[str], suite: Path) -> list[Path]:
     return sorted(set(files))
 
 
+def _flown_files(args: argparse.Namespace, plants: list[str]) -> list[Path]:
+    """The scenario files to fly (--scenario's, else the suite's), each loaded to check it: a bad file
+    fails here, in one line, before any run starts."""
+    if args.scenario:
+        files = _scenario_files(args.scenario, args.suite)
+    elif not args.suite.is_dir():
+        raise UsageError(f"--suite {args.suite}: no such folder")
+    else:
+        files = evaluation.suite_files(args.suite)
+    if not files:
+        raise UsageError(f"--suite {args.suite}: no .toml scenario files in it")
+    for path in files:
+        if load_scenario(path).events and "models" in plants:
+            raise UsageError(f"{path}: scenario events are flown by --plant mavlink only")
+    return files
+
+
 def run(args: argparse.Namespace) -> int:
     laws = _laws(args.laws)
     autopilots = _autopilots(args.autopilots)
@@ -133,17 +150,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--seeds {args.seeds}: expected at least 1")
     if args.jobs < 1:
         raise UsageError(f"--jobs {args.jobs}: expected at least 1")
-    if args.scenario:
-        files = _scenario_files(args.scenario, args.suite)
-    elif not args.suite.is_dir():
-        raise UsageError(f"--suite {args.suite}: no such folder")
-    else:
-        files = evaluation.suite_files(args.suite)
-    if not files:
-        raise UsageError(f"--suite {args.suite}: no .toml scenario files in it")
-    for path in files:  # a bad file fails here, in one line, before any run starts
-        if load_scenario(path).events and "models" in plants:
-            raise UsageError(f"{path}: scenario events are flown by --plant mavlink only")
+    files = _flown_files(args, plants)
     if args.cluster is not None:
         try:
             import distributed  # noqa: F401
