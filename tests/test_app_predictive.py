@@ -19,8 +19,9 @@ os.environ["MAVLINK20"] = "1"
 import pytest
 from flights import assert_setpoints_finite_and_in_limits, short_turn
 
-from companion.commands.demo import fly, paper_bounds, violations
 from companion.config import Config, load_config
+from companion.evaluation.bounds import paper_bounds, violations
+from companion.evaluation.flight import Flight, fly
 from sim_bridge.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -44,7 +45,7 @@ def predictive_config() -> Config:
 async def fly_predictive(scenario: Scenario, autopilot: str, tmp_path: Path) -> dict[str, Any]:
     cfg = predictive_config()
     flight = await fly(
-        scenario, cfg, autopilot, lockstep=True, log_dir=tmp_path, answer_timeout_s=LOCKSTEP_WAIT_S
+        Flight(scenario, cfg, autopilot, lockstep=True, log_dir=tmp_path, answer_timeout_s=LOCKSTEP_WAIT_S)
     )
     r = flight.report
     assert r["offboard_fraction"] == 1.0
@@ -69,7 +70,7 @@ def goal_misses(r: dict[str, Any], R: float = 10.0, R_max: float = 5.0) -> list[
 
 @pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
 async def test_papers_turn_within_the_papers_bounds(autopilot: str, tmp_path: Path) -> None:
-    # settle as scenarios/sudden-turn.toml's: the car starts 20 m off and ArduCopter closes slowly
+    # settle as sim_bridge/data/sudden-turn.toml's: the car starts 20 m off and ArduCopter closes slowly
     r = await fly_predictive(replace(short_turn(40.0), settle_s=15.0), autopilot, tmp_path)
     assert violations(r, paper_bounds(predictive_config())) == []
 
