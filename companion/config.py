@@ -515,11 +515,24 @@ def parse_config(data: dict[str, Any], where: str = "config") -> Config:
     return Config(**parts)
 
 
+PACKAGED_CONFIGS = Path(__file__).parent / "data"  # configs that ship with the app, by name
+
+
+def find_config(name_or_path: str | Path) -> Path:
+    """A config file by path, or by the name of one that ships with the app (``paper``)."""
+    direct = Path(name_or_path)
+    packaged = PACKAGED_CONFIGS / f"{direct.name}.toml"
+    if not direct.is_file() and not direct.suffix and direct.name == str(name_or_path) and packaged.is_file():
+        return packaged
+    return direct
+
+
 def load_config(path: str | Path | None) -> Config:
-    """Read and validate a config file (None: all defaults); raises UsageError in one line."""
+    """Read and validate a config file, or one that ships with the app by name (None: all
+    defaults); raises UsageError in one line."""
     if path is None:
         return Config()
-    p = Path(path)
+    p = find_config(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 MIN_IN_VIEW_FRACTION = 0.99  # the demo's own slack: one 20 ms sample at a frame edge
-# The demo's documented distance slack (companion/commands/demo.py D_SLACK_M): a camera-fed filter
+# The demo's documented distance slack (companion/evaluation/bounds.py D_SLACK_M): a camera-fed filter
 # sees a turn begin a few frames late, and the vehicle closes a few cm more than the paper's d >= R.
 D_SLACK_M = 0.1
 MIN_OFFBOARD_FRACTION = 0.5  # the app must have been in command for most of the run

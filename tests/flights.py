@@ -28,7 +28,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.actions import Setpoint
 from companion.app import App
-from companion.commands.run import make_app
+from companion.assembly import make_app
 from companion.config import Config, load_config
 from companion.evaluation.bounds import PAPER_CONFIG, Bounds, violations
 from companion.evaluation.flight import calibrated_camera

@@ -18,7 +18,7 @@ def test_default_toml_documents_exactly_the_defaults() -> None:
     assert load_config(ROOT / "configs" / "default.toml") == Config()
 
 
-@pytest.mark.parametrize("name", ["default", "px4-sitl", "ardupilot-sitl", "paper"])
+@pytest.mark.parametrize("name", ["default", "px4-sitl", "ardupilot-sitl"])  # paper: by name, below
 def test_shipped_configs_load(name: str) -> None:
     load_config(ROOT / "configs" / f"{name}.toml")
 
@@ -96,9 +96,13 @@ def test_cli_rejects_bad_connection_urls_with_exit_2(url: str, capsys: pytest.Ca
     assert url in err and err.count("\n") == 1
 
 
-def test_embedded_paper_config_is_a_copy_of_the_repo_file() -> None:
-    """companion/data/ ships the demo's config for an install without the repo; keep it in step."""
-    assert (ROOT / "companion/data/paper.toml").read_text() == (ROOT / "configs/paper.toml").read_text()
+def test_a_config_that_ships_with_the_app_is_found_by_name() -> None:
+    """`--config paper`: the demo's configuration, from an install without the repo too."""
+    paper = load_config("paper")
+    assert paper == load_config(ROOT / "companion/data/paper.toml")
+    assert paper.tracker.gimbal == "track" and paper.law.R == 10.0
+    with pytest.raises(UsageError, match="cannot read config"):
+        load_config("no-such-config")
 
 
 def test_the_predictive_laws_view_keys_can_be_set() -> None:

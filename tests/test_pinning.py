@@ -19,8 +19,8 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion import events as ev
+from companion.assembly import make_backend
 from companion.commands import cli
-from companion.commands.run import make_backend
 from companion.config import Config
 from companion.mavlink.backend import LinkBackend
 from companion.mavlink.flavours import flavour_named

@@ -17,9 +17,8 @@ import numpy as np
 
 from companion.errors import UsageError
 from companion.evaluation.figures import write_figures
+from companion.evaluation.flight import TRACE_NAME
 from companion.telemetry import CSV_NAME, read_csv
-
-TRACE_NAME = "trace.csv"
 
 
 def _floats(rows: list[dict[str, str]], key: str) -> np.ndarray:

@@ -9,59 +9,12 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
-from companion.app import App, Bringup
+from companion.app import Bringup
+from companion.assembly import BACKENDS, make_app
 from companion.config import Config, load_config
 from companion.errors import UsageError
-from companion.mavlink.backend import Backend
-from companion.mavlink.url import parse_url
-from companion.telemetry import Telemetry
-from companion.tracker import Tracker, make_estimator
 
 log = logging.getLogger("companion")
-
-BACKENDS = ("pymavlink", "mavsdk")
-
-
-def make_backend(
-    cfg: Config, name: str, connect: str, detections: str | None, log_dir: Path | None
-) -> Backend:
-    parse_url(connect)  # a bad URL is a usage error before anything opens
-    if detections is not None:
-        if cfg.detections.peer and parse_url(detections).kind != "udpin":
-            raise UsageError(
-                f"detections.peer = {cfg.detections.peer!r}: only for a udpin --detections link "
-                f"(a {parse_url(detections).kind} link has one peer already)"
-            )
-    elif cfg.detections.peer:
-        raise UsageError(
-            f"detections.peer = {cfg.detections.peer!r}: it pins the --detections link's sender, "
-            "and there is no --detections link"
-        )
-    if name == "mavsdk":
-        if cfg.vehicle.signing_key is not None:
-            raise UsageError("vehicle.signing_key: the mavsdk backend does not sign; use --backend pymavlink")
-        from companion.mavlink.mavsdk_backend import MavsdkBackend  # the C++ library loads lazily
-
-        return MavsdkBackend(cfg, connect, detections, log_dir)
-    from companion.mavlink.pymavlink_backend import PymavlinkBackend
-
-    return PymavlinkBackend(cfg, connect, detections, log_dir)
-
-
-def make_app(
-    cfg: Config,
-    backend_name: str = "pymavlink",
-    detections: str | None = None,
-    engage: bool = False,
-    log_dir: Path | None = None,
-    bringup: Bringup | None = None,
-    live: bool | None = None,
-    freeze_gc: bool = False,
-) -> App:
-    backend = make_backend(cfg, backend_name, cfg.vehicle.connect, detections, log_dir)
-    tracker = Tracker(cfg, make_estimator(cfg), engage=engage)
-    return App(backend, tracker, Telemetry(log_dir, live), bringup, freeze_gc)
-
 
 def setup_logging(verbose: bool) -> None:
     logging.basicConfig(

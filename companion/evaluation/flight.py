@@ -20,10 +20,8 @@ from pathlib import Path
 from typing import Any
 
 from companion.app import App, Bringup
+from companion.assembly import make_app
 from companion.config import Config
-from companion.mavlink.backend import Backend
-from companion.telemetry import Telemetry
-from companion.tracker import Tracker, make_estimator
 from companion.values import CameraConfig
 from sim_bridge import Plant, PlantConfig
 from sim_bridge.scenario import Scenario
@@ -128,25 +126,16 @@ async def fly(flight: Flight, plant_hook: PlantHook | None = None) -> FlightResu
 
 
 def _make_app(flight: Flight, app_port: int) -> App:
-    """The app as `companion run` assembles it (its backend, tracker and telemetry), on udpin
-    app_port, with the flight's flavour and the scenario's calibrated camera. Assembled here, not
-    by the command line's make_app: a library does not import its command line."""
+    """The app as `companion run` assembles it, on udpin app_port, with the flight's flavour
+    and the scenario's calibrated camera."""
     cfg = flight.config
     cfg = replace(
         cfg,
         vehicle=replace(cfg.vehicle, connect=f"udpin://127.0.0.1:{app_port}", autopilot=flight.autopilot),
         camera=calibrated_camera(cfg.camera, flight.scenario),
     )
-    if flight.backend == "mavsdk":
-        from companion.mavlink.mavsdk_backend import MavsdkBackend  # the C++ library loads lazily
-
-        backend: Backend = MavsdkBackend(cfg, cfg.vehicle.connect, flight.detections, flight.log_dir)
-    else:
-        from companion.mavlink.pymavlink_backend import PymavlinkBackend
-
-        backend = PymavlinkBackend(cfg, cfg.vehicle.connect, flight.detections, flight.log_dir)
-    tracker = Tracker(cfg, make_estimator(cfg), engage=flight.engage)
-    return App(backend, tracker, Telemetry(flight.log_dir, flight.live), flight.bringup)
+    f = flight
+    return make_app(cfg, f.backend, f.detections, f.engage, f.log_dir, f.bringup, f.live)
 
 
 def _plant_config(flight: Flight, app_port: int) -> PlantConfig:
