@@ -67,7 +67,8 @@ def test_sim_bridge_never_imports_the_app() -> None:
 
 
 def test_the_core_never_sees_the_wire() -> None:
-    wire = ("companion.mavlink", "companion.app", "companion.commands", "pymavlink", "mavsdk", "asyncio")
+    wire = ("companion.mavlink", "companion.app", "companion.commands", "pymavlink", "mavsdk")
+    wire += ("asyncio", "socket", "time")  # no I/O, no clock
     seen = {m: sorted(n for n in imports(t) if n.startswith(wire)) for m, t in modules().items()}
     assert {m: n for m, n in seen.items() if n and m.startswith(CORE)} == {}
 
