@@ -4,7 +4,8 @@ Decision variables, per node k of the plan (N nodes of dt = horizon_s / N):
 inputs u_k (NED velocity setpoint, m/s) and r_k (yaw-rate setpoint, rad/s) for k = 0..N-1;
 states x_k = (p, v, w) north, (p, v, w) east, psi, omega for k = 1..N (the inner-loop model,
 companion.control.inner_loop; positions relative to the vehicle now, yaw relative to its yaw
-now); the distance d_k and the pointing error e2_k (eqs. 1, 5); and six slacks.
+now); the distance d_k and the pointing error e2_k (eqs. 1, 5); and seven slacks per node
+(the band's Huber pair, the minimum distance, e2's Huber pair, the caps, the view).
 
 The geometry is linearised about a reference (the last plan, shifted by one step):
 d_k = d_ref + n_k . (p_k - p_ref) with n_k = d(d)/d(p), and e2_k = e2_ref + j_k . (p_k - p_ref)
@@ -15,7 +16,8 @@ weights are per second of plan, whatever N):
     band_weight huber(d_k outside [R, R + R_max], band_huber_m)
     pointing_weight e2_k^2 + pointing_bound_weight huber(|e2_k| - theta_max, 0.1 rad)
     min_distance_weight (d_min,k - d_k)+                 exact L1: the hard minimum distance
-    min_distance_weight (accel or jerk over the autopilot's caps)+
+    caps_weight (accel or jerk over the autopilot's caps)+
+    view_weight (tilt toward the car outside a fixed camera's range)+
     accel_weight |u_k - u_k-1|^2 / dt^2 + yaw_accel_weight (r_k - r_k-1)^2 / dt^2
     terminal_velocity_weight |v_N - v_car,N|^2            (not per second)
 
@@ -25,14 +27,20 @@ max_yaw_rate, |r_k - r_k-1| <= max_yaw_accel dt (k = 0 against the last command 
 control period), as inscribed octagons (POLYGON_SIDES); the speed octagon of node k turns
 each step so that a vertex (the full speed) lies along the reference setpoint.
 
-P is constant; per step only q, the bounds and the entries of n_k, j_k and the speed
-octagons change, so OSQP refactors once per step and warm-starts from the last solution.
+The matrices are assembled once from blocks, one per term (``sp.kron`` over the nodes, as in
+OSQP's MPC example), with named column and row slices (``_Layout``); their sparsity is fixed
+for the solver's life (a row that does not apply on a step gets infinite bounds). P is
+constant; per step only q, the bounds and the entries of n_k, j_k, the speed octagons and the
+view rows change: those are written into A.data in place (positions mapped once) and passed
+with ``update(q=, l=, u=, Ax=)``, so OSQP refactors once per step and warm-starts from the last
+solution.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import osqp
@@ -50,6 +58,10 @@ E2_HUBER_RAD = 0.1
 STATES = 8  # per node: (p, v, w) north, (p, v, w) east, psi, omega
 INPUTS = 3  # per node: u north, u east, r
 SLACKS = 7  # per node: band (quadratic, linear), minimum distance, e2 (quadratic, linear), caps, view
+STATES_PER_AXIS = 3  # (p, v, w)
+PN, VN, WN, PE, VE, WE, PSI, OMEGA = range(STATES)  # a state's entries
+UN, UE, UR = range(INPUTS)  # an input's entries
+S_BAND_Q, S_BAND_L, S_MIN_DISTANCE, S_E2_Q, S_E2_L, S_CAPS, S_VIEW = range(SLACKS)  # a node's slacks
 _ACCEPTED = {
     osqp.SolverStatus.OSQP_SOLVED,
     osqp.SolverStatus.OSQP_SOLVED_INACCURATE,
@@ -163,35 +175,91 @@ class Plan:
     iterations: int
 
 
+_WIDTHS = {"inputs": INPUTS, "states": STATES, "distance": 1, "e2": 1, "slacks": SLACKS}  # per node
+
+
 def _octagon_angles(sides: int) -> np.ndarray:
     """Face-normal angles of a regular polygon with a vertex at angle 0."""
     return math.pi / sides + 2.0 * math.pi * np.arange(sides) / sides
 
 
-class _Rows:
-    """Triplets and bounds of the constraint matrix, appended row by row."""
+def _entries(width: int, *entries: int, value: float = 1.0) -> np.ndarray:
+    """A vector of width with value at the entries, zero elsewhere."""
+    out = np.zeros(width)
+    out[list(entries)] = value
+    return out
 
-    def __init__(self) -> None:
-        self.r: list[int] = []
-        self.c: list[int] = []
-        self.v: list[float] = []
-        self.lo: list[float] = []
-        self.hi: list[float] = []
 
-    def add(self, entries: list[tuple[int, float]], lo: float, hi: float) -> int:
-        row = len(self.lo)
-        for col, val in entries:
-            if val != 0.0:
-                self.r.append(row)
-                self.c.append(col)
-                self.v.append(val)
-        self.lo.append(lo)
-        self.hi.append(hi)
-        return row
+def _pick(width: int, *entries: int, value: float = 1.0) -> sp.csr_matrix:
+    """A 1 x width row with value at the entries: a node's block of one term."""
+    return sp.csr_matrix(_entries(width, *entries, value=value)[None, :])
+
+
+def _difference(nodes: int) -> sp.dia_matrix:
+    """Node k minus node k - 1 (node 0 alone: its predecessor, the last command, is data)."""
+    return sp.eye(nodes) - sp.eye(nodes, k=-1)
+
+
+class _Layout:
+    """Where the QP's variables (columns) and its constraint groups (rows) lie: each a
+    contiguous slice, node-major inside it."""
+
+    def __init__(self, nodes: int, group_rows: dict[str, int]) -> None:
+        self.nodes = nodes
+        self.col = self._slices({name: w * nodes for name, w in _WIDTHS.items()})
+        self.row = self._slices(group_rows)
+        self.n = self.col["slacks"].stop
+
+    @staticmethod
+    def _slices(sizes: dict[str, int]) -> dict[str, slice]:
+        ends = np.cumsum([0, *sizes.values()])
+        return {name: slice(int(a), int(b)) for name, a, b in zip(sizes, ends[:-1], ends[1:], strict=True)}
+
+    def u_col(self, k: int | np.ndarray, i: int) -> int | np.ndarray:
+        """Column of entry i of u_k (k = 0..N-1)."""
+        return self.col["inputs"].start + INPUTS * k + i
+
+    def x_col(self, k: int | np.ndarray, i: int) -> int | np.ndarray:
+        """Column of entry i of x_k (k = 1..N)."""
+        return self.col["states"].start + STATES * (k - 1) + i
+
+    def s_cols(self, i: int) -> np.ndarray:
+        """Columns of slack i at every node."""
+        return self.col["slacks"].start + SLACKS * np.arange(self.nodes) + i
+
+    def first_rows(self, group: str, count: int) -> slice:
+        """The rows of node 0 in a group of count rows per node."""
+        return slice(self.row[group].start, self.row[group].start + count)
+
+
+@dataclass(frozen=True, slots=True)
+class _Group:
+    """One constraint group: its blocks (by column block, the others zero) and bounds."""
+
+    blocks: dict[str, sp.spmatrix]
+    lo: np.ndarray
+    hi: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class _Linearisation:
+    """The geometry at the reference, per node: d_ref (m), n = d(d)/d(p) (away from the car),
+    j = d(theta_d)/d(p) (rad/m), e2_ref (rad), the constants of the linearised rows
+    d_ref - n . p_ref (m) and e2_ref - j . p_ref + psi_ref (rad), and the speed octagon's face
+    angles (N, POLYGON_SIDES; rad)."""
+
+    d_ref_m: np.ndarray
+    n: np.ndarray
+    j: np.ndarray
+    e2_ref_rad: np.ndarray
+    d_offset_m: np.ndarray
+    e2_offset_rad: np.ndarray
+    face_rad: np.ndarray
 
 
 class TrackingQp:
-    """The QP for one vehicle: built once, filled in and solved once per step (``solve``)."""
+    """The QP for one vehicle: assembled once, its changing values written in place and solved
+    once per step (``solve``)."""
 
     def __init__(
         self,
@@ -217,216 +285,266 @@ class TrackingQp:
         self._face_angles = angles
         self._normals = np.column_stack((np.cos(angles), np.sin(angles)))  # fixed octagons
         self.c_acc, self.d_acc = loop.accel_row()
-        self._build()
+        self._jerk_capped = math.isfinite(loop.max_jerk_m_s3)
+        self._w_u, self._w_r = pp.accel_weight / self.dt_s, pp.yaw_accel_weight / self.dt_s
+        self._assemble()
         self.reset()
 
-    # ---- layout ------------------------------------------------------------------------
+    # ---- the constraint groups, one block per term -------------------------------------------
 
-    def u_col(self, k: int) -> int:
-        return INPUTS * k
+    def _model_rows(self) -> dict[str, _Group]:
+        """x_k+1 - Ad x_k - Bd u_k = 0; for k = 0, Ad x_0 is data (the bounds)."""
+        N = self.N
+        Ad = sp.block_diag((self.Ad, self.Ad, self.Ady))
+        Bd = sp.block_diag((self.Bd[:, None], self.Bd[:, None], self.Bdy[:, None]))
+        zero = np.zeros(STATES * N)
+        blocks = {
+            "states": sp.eye(STATES * N) - sp.kron(sp.eye(N, k=-1), Ad),
+            "inputs": -sp.kron(sp.eye(N), Bd),
+        }
+        return {"dynamics": _Group(blocks, zero, zero)}
 
-    def x_col(self, k: int) -> int:
-        """Column of node k's state (k = 1..N)."""
-        return self.off_x + STATES * (k - 1)
+    def _geometry_rows(self) -> dict[str, _Group]:
+        """d_k - n_k . p_k and e2_k - j_k . p_k + psi_k, equal to the linearisation's constants.
+        n_k and j_k change per step: 1.0 holds their place in the pattern."""
+        eye, zero = sp.eye(self.N), np.zeros(self.N)
+        distance = {"distance": eye, "states": sp.kron(eye, _pick(STATES, PN, PE))}
+        e2 = {"e2": eye, "states": sp.kron(eye, _pick(STATES, PN, PE, PSI))}
+        return {"distance": _Group(distance, zero, zero), "e2": _Group(e2, zero, zero)}
 
-    def s_col(self, k: int) -> int:
-        return self.off_s + SLACKS * (k - 1)
+    def _soft_rows(self) -> dict[str, _Group]:
+        """The band, the minimum distance and the e2 bound, softened by the node's slacks; the
+        slacks' own bounds (the Huber pairs' quadratic parts end at their widths)."""
+        N, p, inf = self.N, self.law_params, math.inf
+        eye, one = sp.eye(N), np.ones(N)
 
-    def _build(self) -> None:
-        N, pp, lp, p, dt = self.N, self.pp, self.limit_params, self.law_params, self.dt_s
-        self.off_x = INPUTS * N
-        self.off_d = self.off_x + STATES * N
-        self.off_e = self.off_d + N
-        self.off_s = self.off_e + N
-        n = self.off_s + SLACKS * N
-        self.n = n
-        rows = _Rows()
-        Ad, Bd, Ady, Bdy = self.Ad, self.Bd, self.Ady, self.Bdy
-        inf = math.inf
+        def soft(column: str, slacks: tuple[int, ...], sign: float, lo: float, hi: float) -> _Group:
+            blocks = {column: eye, "slacks": sp.kron(eye, _pick(SLACKS, *slacks, value=sign))}
+            return _Group(blocks, lo * one, hi * one)
 
-        # Dynamics x_k+1 = Ad x_k + Bd u_k; for k = 0 the x_0 part is data (in the bounds).
-        dyn0: list[int] = []  # the rows of k = 0
-        for k in range(N):
-            x1, u = self.x_col(k + 1), self.u_col(k)
-            for axis in range(2):
-                for i in range(3):
-                    entries = [(x1 + 3 * axis + i, 1.0), (u + axis, -Bd[i])]
-                    if k > 0:
-                        entries += [(self.x_col(k) + 3 * axis + j, -Ad[i, j]) for j in range(3)]
-                    row = rows.add(entries, 0.0, 0.0)
-                    dyn0 += [row] if k == 0 else []
-            for i in range(2):
-                entries = [(x1 + 6 + i, 1.0), (u + 2, -Bdy[i])]
-                if k > 0:
-                    entries += [(self.x_col(k) + 6 + j, -Ady[i, j]) for j in range(2)]
-                row = rows.add(entries, 0.0, 0.0)
-                dyn0 += [row] if k == 0 else []
-        self._rows_dyn0 = np.array(dyn0)
+        tops = (self.pp.band_huber_m, inf, inf, E2_HUBER_RAD, inf, inf, inf)  # in slack order
+        return {
+            "band_lo": soft("distance", (S_BAND_Q, S_BAND_L), 1.0, p.R, inf),
+            "band_hi": soft("distance", (S_BAND_Q, S_BAND_L), -1.0, -inf, p.R + p.R_max),
+            "min_distance": soft("distance", (S_MIN_DISTANCE,), 1.0, self.limit_params.min_distance_m, inf),
+            "e2_lo": soft("e2", (S_E2_Q, S_E2_L), 1.0, -p.theta_max, inf),
+            "e2_hi": soft("e2", (S_E2_Q, S_E2_L), -1.0, -inf, p.theta_max),
+            "slack_bounds": _Group({"slacks": sp.eye(SLACKS * N)}, np.zeros(SLACKS * N), np.tile(tops, N)),
+        }
 
-        # d_k - n_k . p_k = d_ref - n_k . p_ref;  e2_k - j_k . p_k + psi_k = e2_ref - j_k . p_ref + psi_ref.
-        rows_d, rows_e, cells_d, cells_e = [], [], [], []
-        for k in range(1, N + 1):
-            pn, pe = self.x_col(k), self.x_col(k) + 3
-            r = rows.add([(self.off_d + k - 1, 1.0), (pn, 1.0), (pe, 1.0)], 0.0, 0.0)
-            rows_d.append(r)
-            cells_d += [(r, pn), (r, pe)]
-            r = rows.add(
-                [(self.off_e + k - 1, 1.0), (pn, 1.0), (pe, 1.0), (self.x_col(k) + 6, 1.0)], 0.0, 0.0
-            )
-            rows_e.append(r)
-            cells_e += [(r, pn), (r, pe)]
-
-        # The band, the minimum distance and the e2 bound, softened by the node's slacks.
-        rows_min, rows_band_lo, rows_band_hi = [], [], []
-        for k in range(1, N + 1):
-            d, e, s = self.off_d + k - 1, self.off_e + k - 1, self.s_col(k)
-            rows_band_lo.append(rows.add([(d, 1.0), (s, 1.0), (s + 1, 1.0)], p.R, inf))
-            rows_band_hi.append(rows.add([(d, 1.0), (s, -1.0), (s + 1, -1.0)], -inf, p.R + p.R_max))
-            rows_min.append(rows.add([(d, 1.0), (s + 2, 1.0)], lp.min_distance_m, inf))
-            rows.add([(e, 1.0), (s + 3, 1.0), (s + 4, 1.0)], -p.theta_max, inf)
-            rows.add([(e, 1.0), (s + 3, -1.0), (s + 4, -1.0)], -inf, p.theta_max)
-            for i, top in enumerate((pp.band_huber_m, inf, inf, E2_HUBER_RAD, inf, inf, inf)):
-                rows.add([(s + i, 1.0)], 0.0, top)
-
-        # Setpoint limits: speed, yaw rate and their rates (k = 0 against the last command).
+    def _setpoint_rows(self) -> dict[str, _Group]:
+        """Speed, yaw rate and their rates over the plan's dt (node 0 against the last command
+        over the real control period: its bounds per step). The speed octagon of each node turns
+        per step: 1.0 holds its place in the pattern."""
+        N, lp, dt, inf = self.N, self.limit_params, self.dt_s, math.inf
+        eye, D, sides = sp.eye(N), _difference(N), POLYGON_SIDES
+        one, faces = np.ones(N), np.ones(sides * N)
+        yaw = _pick(INPUTS, UR)
+        octagon = sp.csr_matrix(np.column_stack((self._normals, np.zeros(sides))))
         rate_m_s = lp.max_accel_m_s2 * dt * self.inradius
         yaw_step = lp.max_yaw_accel_rad_s2 * dt
-        cells_speed, rows_rate0 = [], []
-        for k in range(N):
-            un, ue, r = self.u_col(k), self.u_col(k) + 1, self.u_col(k) + 2
-            rows.add([(r, 1.0)], -lp.max_yaw_rate_rad_s, lp.max_yaw_rate_rad_s)
-            if k == 0:
-                self._row_yaw0 = rows.add([(r, 1.0)], -inf, inf)
-            else:
-                rows.add([(r, 1.0), (r - INPUTS, -1.0)], -yaw_step, yaw_step)
-            for cn, ce in self._normals:
-                row = rows.add([(un, 1.0), (ue, 1.0)], -inf, lp.max_speed_m_s * self.inradius)
-                cells_speed += [(row, un), (row, ue)]
-                if k == 0:
-                    rows_rate0.append(rows.add([(un, cn), (ue, ce)], -inf, inf))
-                else:
-                    rows.add([(un, cn), (ue, ce), (un - INPUTS, -cn), (ue - INPUTS, -ce)], -inf, rate_m_s)
+        return {
+            "yaw_rate": _Group(
+                {"inputs": sp.kron(eye, yaw)}, -lp.max_yaw_rate_rad_s * one, lp.max_yaw_rate_rad_s * one
+            ),
+            "yaw_step": _Group({"inputs": sp.kron(D, yaw)}, -yaw_step * one, yaw_step * one),
+            "speed": _Group(
+                {"inputs": sp.kron(eye, sp.vstack([_pick(INPUTS, UN, UE)] * sides))},
+                -inf * faces,
+                lp.max_speed_m_s * self.inradius * faces,
+            ),
+            "speed_step": _Group({"inputs": sp.kron(D, octagon)}, -inf * faces, rate_m_s * faces),
+        }
 
-        # The autopilot's acceleration a_k = c . x_k + d u_k within its caps (jerk: ArduPilot), soft.
+    def _accel_blocks(self) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
+        """Per node, each octagon face's share of the autopilot's acceleration a_k = c . x_k +
+        d u_k, on (u_k, x_k), and the caps' slack of node k + 1 beside it."""
+        cn, ce = self._normals[:, 0:1], self._normals[:, 1:2]
+        on_u = sp.csr_matrix(np.column_stack((self.d_acc * self._normals, np.zeros(POLYGON_SIDES))))
+        on_x = sp.csr_matrix(np.hstack((cn * self.c_acc, ce * self.c_acc, np.zeros((POLYGON_SIDES, 2)))))
+        slack = sp.vstack([_pick(SLACKS, S_CAPS, value=-1.0)] * POLYGON_SIDES)
+        return on_u, on_x, slack
+
+    def _cap_rows(self) -> dict[str, _Group]:
+        """The autopilot's acceleration within its cap (and ArduPilot's jerk, the change of a
+        over dt), soft: PX4's acceleration follows the setpoint's (its loop is well damped), and
+        there the setpoint rate limit holds it when the tilt cap is above it. For k = 0, c . x_0
+        is data (the bounds)."""
+        N, inf, faces = self.N, math.inf, POLYGON_SIDES * self.N
+        on_u, on_x, slack = self._accel_blocks()
         acc_cap = self.loop.max_accel_m_s2 * self.inradius
-        jerk_cap = self.loop.max_jerk_m_s3 * dt * self.inradius
-        c_acc, d_acc = self.c_acc, self.d_acc
+        blocks = {
+            "inputs": sp.kron(sp.eye(N), on_u),
+            "states": sp.kron(sp.eye(N, k=-1), on_x),
+            "slacks": sp.kron(sp.eye(N), slack),
+        }
+        groups = {"accel": _Group(blocks, -inf * np.ones(faces), acc_cap * np.ones(faces))}
+        if self._jerk_capped:  # a_k+1 - a_k for k = 0..N-2
+            jerk_cap = self.loop.max_jerk_m_s3 * self.dt_s * self.inradius
+            later, now = sp.eye(N - 1, N, k=1), sp.eye(N - 1, N)
+            blocks = {
+                "inputs": sp.kron(later - now, on_u),
+                "states": sp.kron(now - sp.eye(N - 1, N, k=-1), on_x),
+                "slacks": sp.kron(now, slack),
+            }
+            rows = faces - POLYGON_SIDES
+            groups["jerk"] = _Group(blocks, -inf * np.ones(rows), jerk_cap * np.ones(rows))
+        return groups
 
-        def accel(k: int, cn: float, ce: float, sign: float) -> list[tuple[int, float]]:
-            out = [(self.u_col(k), sign * cn * d_acc), (self.u_col(k) + 1, sign * ce * d_acc)]
-            if k > 0:
-                for j in range(3):
-                    out += [
-                        (self.x_col(k) + j, sign * cn * c_acc[j]),
-                        (self.x_col(k) + 3 + j, sign * ce * c_acc[j]),
-                    ]
-            return out
+    def _view_rows(self) -> dict[str, _Group]:
+        """The camera (k = 1..N-1, a pair of rows: +a then -a): what the airframe tilts into
+        toward the car, los . (c x_k + d u_k + drag slope v_k), in a range, soft (the view
+        slack of node k + 1). Its gains change per step: 1.0 holds their place."""
+        if self.view is None:
+            return {}
+        N, pair = self.N, np.ones((2, 1))
+        on_x = _pick(
+            STATES, *(STATES_PER_AXIS * axis + i for axis in (0, 1) for i in self._view_state_entries())
+        )
+        blocks = {
+            "states": sp.kron(sp.eye(N - 1, N), pair @ on_x),
+            "inputs": sp.kron(sp.eye(N - 1, N, k=1), pair @ _pick(INPUTS, UN, UE)),
+            "slacks": sp.kron(sp.eye(N - 1, N, k=1), pair @ _pick(SLACKS, S_VIEW, value=-1.0)),
+        }
+        free = np.full(2 * (N - 1), math.inf)
+        return {"view": _Group(blocks, -free, free)}
 
-        # PX4's acceleration follows the setpoint's (its loop is well damped): when the tilt cap
-        # is above limits.max_accel_m_s2, the setpoint rate limit already holds it.
-        accel_rows = d_acc != 0.0 or self.loop.max_accel_m_s2 < lp.max_accel_m_s2
-        rows_acc0, rows_jerk0 = [], []
-        for k in range(N):
-            slack = (self.s_col(k + 1) + 5, -1.0)
-            for cn, ce in self._normals:
-                if accel_rows and (k > 0 or d_acc != 0.0):
-                    row = rows.add([*accel(k, cn, ce, 1.0), slack], -inf, acc_cap)
-                    if k == 0:
-                        rows_acc0.append(row)
-                if math.isfinite(jerk_cap) and k + 1 < N:
-                    row = rows.add(
-                        [*accel(k + 1, cn, ce, 1.0), *accel(k, cn, ce, -1.0), slack], -inf, jerk_cap
-                    )
-                    if k == 0:
-                        rows_jerk0.append(row)
+    def _view_state_entries(self) -> list[int]:
+        """The (p, v, w) entries the view rows weigh: the acceleration's, and v for the drag."""
+        return [i for i in range(STATES_PER_AXIS) if self.c_acc[i] != 0.0 or i == 1]
 
-        # The camera: what the airframe tilts into toward the car (along the reference line of
-        # sight), its acceleration plus its drag, in a range, soft (the caps' slack). Per-step
-        # coefficients: los . (c x + d u + drag slope v) for each axis; the drag slope is taken
-        # at the reference speed of the node.
-        rows_view, cells_view, view_gain, view_axis, view_is_v = [], [], [], [], []
-        if self.view is not None:
-            for k in range(1, N):
-                slack = self.s_col(k + 1) + 6
-                cells = [
-                    (self.x_col(k) + 3 * axis + j, c_acc[j], axis, j == 1)
-                    for axis in range(2)
-                    for j in range(3)
-                    if c_acc[j] != 0.0 or j == 1
-                ]
-                if d_acc != 0.0:
-                    cells += [(self.u_col(k), d_acc, 0, False), (self.u_col(k) + 1, d_acc, 1, False)]
-                for sign in (1.0, -1.0):
-                    row = rows.add([*((col, 1.0) for col, _, _, _ in cells), (slack, -1.0)], -inf, inf)
-                    rows_view.append(row)
-                    for col, gain, axis, is_v in cells:
-                        cells_view.append((row, col))
-                        view_gain.append(sign * gain)
-                        view_axis.append((k - 1, axis))
-                        view_is_v.append(sign if is_v else 0.0)
+    # ---- assembly ------------------------------------------------------------------------------
 
-        A = sp.csc_matrix((rows.v, (rows.r, rows.c)), shape=(len(rows.lo), n))
-        A.sum_duplicates()
+    def _assemble(self) -> None:
+        """A from the groups' blocks, its layout, the map of per-step coefficients into A.data,
+        and the cost."""
+        groups = {
+            **self._model_rows(),
+            **self._geometry_rows(),
+            **self._soft_rows(),
+            **self._setpoint_rows(),
+            **self._cap_rows(),
+            **self._view_rows(),
+        }
+        self.lay = _Layout(self.N, {name: len(g.lo) for name, g in groups.items()})
+        grid = [[g.blocks.get(column) for column in _WIDTHS] for g in groups.values()]
+        A = sp.bmat(grid, format="csc")
         A.sort_indices()
-        self._A_built = A
-        self._idx_d = self._data_index(A, cells_d)
-        self._idx_e = self._data_index(A, cells_e)
-        self._idx_speed = self._data_index(A, cells_speed)
-        self._idx_view = self._data_index(A, cells_view)
-        self._idx_changing = np.concatenate((self._idx_d, self._idx_e, self._idx_speed, self._idx_view))
-        self._rows_view = np.array(rows_view, dtype=int)
-        self._view_gain = np.array(view_gain)
-        self._view_v_sign = np.array(view_is_v)
-        self._view_node = np.array([k for k, _ in view_axis], dtype=int)
-        self._view_axis = np.array([a for _, a in view_axis], dtype=int)
-        self._lo0, self._hi0 = np.array(rows.lo), np.array(rows.hi)
-        self._rows_d, self._rows_e, self._rows_min = np.array(rows_d), np.array(rows_e), np.array(rows_min)
-        self._rows_band_lo, self._rows_band_hi = np.array(rows_band_lo), np.array(rows_band_hi)
-        self._d_cols = self.off_d + np.arange(N)
-        self._rows_rate0 = np.array(rows_rate0)
-        self._rows_acc0 = np.array(rows_acc0, dtype=int)
-        self._rows_jerk0 = np.array(rows_jerk0, dtype=int)
+        self._A_setup = A  # the placeholders: OSQP's scaling comes from the matrix it is set up with
+        self.A = A.copy()  # the per-step values, written in place
+        self._lo0 = np.concatenate([g.lo for g in groups.values()])
+        self._hi0 = np.concatenate([g.hi for g in groups.values()])
+        self._changing = self._map_changing_coefficients()
+        self.P = self._cost_matrix()  # the full symmetric matrix, for P @ z_ref
+        self._P_upper = sp.triu(self.P, format="csc")
+        self._q0 = self._cost_vector()
 
-        # Cost 1/2 x'Px + q'x.
-        diag, q = np.zeros(n), np.zeros(n)
-        d_target = p.R + min(pp.band_target_m, p.R_max)
-        d_cols = self.off_d + np.arange(N)
-        e_cols = self.off_e + np.arange(N)
-        s_cols = self.off_s + SLACKS * np.arange(N)
-        diag[d_cols] = 2.0 * dt * pp.distance_weight
-        q[d_cols] = -2.0 * dt * pp.distance_weight * d_target
-        diag[e_cols] = 2.0 * dt * pp.pointing_weight
-        diag[s_cols] = 2.0 * dt * pp.band_weight
-        q[s_cols + 1] = 2.0 * dt * pp.band_weight * pp.band_huber_m
-        q[s_cols + 2] = dt * pp.min_distance_weight
-        diag[s_cols + 3] = 2.0 * dt * pp.pointing_bound_weight
-        q[s_cols + 4] = 2.0 * dt * pp.pointing_bound_weight * E2_HUBER_RAD
-        q[s_cols + 5] = dt * pp.caps_weight
-        q[s_cols + 6] = dt * pp.view_weight
-        xN = self.x_col(N)
-        diag[xN + 1] = diag[xN + 4] = 2.0 * pp.terminal_velocity_weight
-        # sum_k w |u_k - u_k-1|^2 (u_-1 the last command, in q): tridiagonal.
-        self._w_u, self._w_r = pp.accel_weight / dt, pp.yaw_accel_weight / dt
-        main, off = np.zeros(n), np.zeros(n - INPUTS)
-        for j, w in ((0, self._w_u), (1, self._w_u), (2, self._w_r)):
-            cols = INPUTS * np.arange(N) + j
-            main[cols] = 4.0 * w
-            main[cols[-1]] = 2.0 * w
-            off[cols[:-1]] = -2.0 * w
-        P = sp.diags([main + diag + _PROX, off], [0, INPUTS], shape=(n, n), format="csc")
-        self.P = P + sp.triu(P, k=1).T  # the full symmetric matrix, for P @ z_ref
-        self._q0 = q
-        self._P_upper = P
+    def _map_changing_coefficients(self) -> np.ndarray:
+        """Positions in A.data of the per-step coefficients, in _write_coefficients' order:
+        n_k, j_k (on p north, p east of node k), the speed octagons' faces (on u north, u east),
+        the view rows' cells."""
+        lay, N, nodes = self.lay, self.N, np.arange(1, self.N + 1)
+        p_cols = np.column_stack((lay.x_col(nodes, PN), lay.x_col(nodes, PE))).ravel()
+        u_faces = np.repeat(np.arange(N), POLYGON_SIDES)
+        cells = [
+            (np.repeat(np.arange(lay.row["distance"].start, lay.row["distance"].stop), 2), p_cols),
+            (np.repeat(np.arange(lay.row["e2"].start, lay.row["e2"].stop), 2), p_cols),
+            (
+                np.repeat(np.arange(lay.row["speed"].start, lay.row["speed"].stop), 2),
+                np.column_stack((lay.u_col(u_faces, UN), lay.u_col(u_faces, UE))).ravel(),
+            ),
+            self._map_view_cells(),
+        ]
+        return np.concatenate([self._data_index(self.A, rows, cols) for rows, cols in cells])
+
+    def _map_view_cells(self) -> tuple[np.ndarray, np.ndarray]:
+        """The view rows' (row, column) cells; keeps each cell's signed gain, its drag sign (v
+        cells), its node and axis for _view_gains."""
+        if self.view is None:
+            self._view_gain = self._view_drag_sign = np.zeros(0)
+            self._view_node = self._view_axis = np.zeros(0, dtype=int)
+            return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+        lay, c, d = self.lay, self.c_acc, self.d_acc
+        # Per node k: (is a state, entry, gain, axis, is v): the state cells of _view_rows, then u.
+        template = [
+            (True, STATES_PER_AXIS * axis + e, c[e], axis, e == 1)
+            for axis in (0, 1)
+            for e in self._view_state_entries()
+        ]
+        template += [(False, axis, d, axis, False) for axis in (0, 1)]
+        row0 = lay.row["view"].start
+        cells = [
+            (
+                row0 + 2 * (k - 1) + pair,
+                lay.x_col(k, i) if state else lay.u_col(k, i),
+                sign * gain,
+                sign * is_v,
+                k - 1,
+                axis,
+            )
+            for k in range(1, self.N)
+            for pair, sign in enumerate((1.0, -1.0))
+            for state, i, gain, axis, is_v in template
+        ]
+        rows, cols, self._view_gain, self._view_drag_sign, self._view_node, self._view_axis = (
+            np.array(values) for values in zip(*cells, strict=True)
+        )
+        return rows, cols
+
+    @staticmethod
+    def _data_index(A: sp.csc_matrix, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        """Positions in A.data of the (row, col) cells (all structurally present)."""
+        out = np.empty(len(rows), dtype=np.int64)
+        for i, (row, col) in enumerate(zip(rows, cols, strict=True)):
+            start = A.indptr[col]
+            out[i] = start + int(np.searchsorted(A.indices[start : A.indptr[col + 1]], row))
+        return out
+
+    def _cost_matrix(self) -> sp.csc_matrix:
+        """P of 1/2 z'Pz, one block per variable (each node weighted by dt): the setpoints'
+        changes |u_k - u_k-1|^2 (u_-1, the last command, in q), the terminal velocity, d, e2 and
+        the Huber pairs' quadratic slacks; a small proximal term keeps it positive definite."""
+        N, pp, dt = self.N, self.pp, self.dt_s
+        D = _difference(N)
+        inputs = 2.0 * sp.kron(D.T @ D, sp.diags([self._w_u, self._w_u, self._w_r]))
+        terminal = sp.kron(sp.diags(_entries(N, N - 1)), sp.diags(_entries(STATES, VN, VE)))
+        huber = (
+            _entries(SLACKS, S_BAND_Q) * pp.band_weight + _entries(SLACKS, S_E2_Q) * pp.pointing_bound_weight
+        )
+        slacks = sp.kron(sp.eye(N), sp.diags(2.0 * dt * huber))
+        P = sp.block_diag(
+            (
+                inputs,
+                2.0 * pp.terminal_velocity_weight * terminal,
+                2.0 * dt * pp.distance_weight * sp.eye(N),
+                2.0 * dt * pp.pointing_weight * sp.eye(N),
+                slacks,
+            )
+        )
+        P = sp.csc_matrix(P + _PROX * sp.eye(self.lay.n))
+        P.eliminate_zeros()
+        return P
+
+    def _cost_vector(self) -> np.ndarray:
+        """q's constant part: the aim inside the band and the slacks' linear parts."""
+        pp, dt, lay, p = self.pp, self.dt_s, self.lay, self.law_params
+        q = np.zeros(lay.n)
+        q[lay.col["distance"]] = -2.0 * dt * pp.distance_weight * (p.R + min(pp.band_target_m, p.R_max))
+        q[lay.s_cols(S_BAND_L)] = 2.0 * dt * pp.band_weight * pp.band_huber_m
+        q[lay.s_cols(S_MIN_DISTANCE)] = dt * pp.min_distance_weight
+        q[lay.s_cols(S_E2_L)] = 2.0 * dt * pp.pointing_bound_weight * E2_HUBER_RAD
+        q[lay.s_cols(S_CAPS)] = dt * pp.caps_weight
+        q[lay.s_cols(S_VIEW)] = dt * pp.view_weight
+        return q
 
     def _setup_solver(self) -> None:
         """A fresh OSQP instance (rho and warm start as built: reset() must forget them too)."""
         pp = self.pp
-        self.A = self._A_built.copy()  # OSQP's scaling comes from the matrix it is set up with
         self._solver = osqp.OSQP()
         self._solver.setup(
             self._P_upper,
             self._q0,
-            self.A,
+            self._A_setup.copy(),  # update(Ax=) writes into the matrix set up with
             self._lo0,
             self._hi0,
             verbose=False,
@@ -442,24 +560,9 @@ class TrackingQp:
             check_termination=25,
         )
 
-    @staticmethod
-    def _data_index(A: sp.csc_matrix, cells: list[tuple[int, int]]) -> np.ndarray:
-        """Positions in A.data of the (row, col) cells (all structurally present)."""
-        out = np.empty(len(cells), dtype=np.int64)
-        for i, (row, col) in enumerate(cells):
-            start = A.indptr[col]
-            out[i] = start + int(np.searchsorted(A.indices[start : A.indptr[col + 1]], row))
-        return out
-
     def reset(self) -> None:
         """Forget the solver's state: its warm start and adapted rho (engage, after a fall-back)."""
         self._setup_solver()
-
-    def _view_coefficients(self, ref: Reference) -> np.ndarray:
-        """The view rows' gains on their cells: the acceleration's, plus the drag slope at the
-        node's reference speed on the velocity cells."""
-        speed = np.hypot(ref.states[:, 1], ref.states[:, 4])
-        return self._view_gain + self._view_v_sign * self.loop.drag_slope_1_s(speed)[self._view_node]
 
     def _view_band(self, car: CarPrediction, los: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The band [R, R + R_max] per node, narrowed to where the fixed camera sees the car while
@@ -481,7 +584,7 @@ class TrackingQp:
         band_lo = np.clip(band_hi - 1.0, floor, p.R)
         return band_lo, band_hi, tilt_m_s2
 
-    # ---- one step ----------------------------------------------------------------------
+    # ---- one step ------------------------------------------------------------------------------
 
     def solve(
         self,
@@ -500,89 +603,168 @@ class TrackingQp:
         slack): small numbers, so that OSQP's relative tolerance is tight where it matters
         (the first setpoint's limits), and x = 0 is the natural warm start.
         """
-        pp, lp, N = self.pp, self.limit_params, self.N
-        pn_ref, pe_ref, psi_ref = ref.states[:, 0], ref.states[:, 3], ref.states[:, 6]
+        lin = self._linearise(car, ref, yaw_now_rad)
+        u_last, r_last = self._last_command_inside(lin.face_rad[0], u_last, r_last)
+        Ax = self._write_coefficients(lin, ref)
+        lo, hi = self._bounds(x0, car, lin, u_last, r_last, dt_s)
+        q = self._step_cost_vector(car, u_last, r_last)
+        if self.view is not None:
+            self._apply_view(car, lin, lo, hi, q)
+        z_ref = self._reference_point(ref, lin)
+        Az = self.A @ z_ref
+        self._solver.update(q=q + self.P @ z_ref, l=lo - Az, u=hi - Az, Ax=Ax, Ax_idx=self._changing)
+        self._solver.warm_start(x=np.zeros(self.lay.n))
+        return self._plan(self._solver.solve(raise_error=False), z_ref)
+
+    def _linearise(self, car: CarPrediction, ref: Reference, yaw_now_rad: float) -> _Linearisation:
+        """The distance and pointing error at the reference and their gradients (eqs. 1, 5)."""
+        pn_ref, pe_ref, psi_ref = ref.states[:, PN], ref.states[:, PE], ref.states[:, PSI]
         dn, de = car.north_m - pn_ref, car.east_m - pe_ref
         d_ref = np.maximum(np.hypot(dn, de), _MIN_LOS_M)
-        nn, ne = -dn / d_ref, -de / d_ref  # d(d)/d(p): away from the car
-        jn, je = de / d_ref**2, -dn / d_ref**2  # d(theta_d)/d(p)
+        nn, ne = -dn / d_ref, -de / d_ref
+        jn, je = de / d_ref**2, -dn / d_ref**2
         e2_ref = np.remainder(np.arctan2(de, dn) - yaw_now_rad - psi_ref + math.pi, 2.0 * math.pi) - math.pi
-        phi = np.arctan2(ref.inputs[:, 1], ref.inputs[:, 0])[:, None] + self._face_angles[None, :]
-        los = np.column_stack((-nn, -ne))  # unit, toward the car
-        Ax = np.concatenate(
-            (los.ravel(), np.column_stack((-jn, -je)).ravel(),
-             np.stack((np.cos(phi), np.sin(phi)), axis=-1).ravel(),
-             self._view_coefficients(ref) * los[self._view_node, self._view_axis])
-        )  # fmt: skip
-        self.A.data[self._idx_changing] = Ax
-
-        lo, hi = self._lo0.copy(), self._hi0.copy()
-        lo[self._rows_d] = hi[self._rows_d] = d_ref - nn * pn_ref - ne * pe_ref
-        lo[self._rows_e] = hi[self._rows_e] = e2_ref - jn * pn_ref - je * pe_ref + psi_ref
-        halfway = max(0.5 * (self.law_params.R + lp.min_distance_m), lp.min_distance_m)
-        lo[self._rows_min] = np.minimum(lp.min_distance_m + car.sigma_m, halfway)
-        lo[self._rows_dyn0] = hi[self._rows_dyn0] = np.concatenate(
-            (self.Ad @ x0[0:3], self.Ad @ x0[3:6], self.Ady @ x0[6:8])
+        return _Linearisation(
+            d_ref_m=d_ref,
+            n=np.column_stack((nn, ne)),
+            j=np.column_stack((jn, je)),
+            e2_ref_rad=e2_ref,
+            d_offset_m=d_ref - nn * pn_ref - ne * pe_ref,
+            e2_offset_rad=e2_ref - jn * pn_ref - je * pe_ref + psi_ref,
+            face_rad=np.arctan2(ref.inputs[:, UE], ref.inputs[:, UN])[:, None] + self._face_angles[None, :],
         )
-        # The last command inside node 0's speed octagon, so that the first rate limit is feasible.
-        reach = float(np.max(np.cos(phi[0]) * u_last[0] + np.sin(phi[0]) * u_last[1]))
+
+    def _last_command_inside(
+        self, face0_rad: np.ndarray, u_last: np.ndarray, r_last: float
+    ) -> tuple[np.ndarray, float]:
+        """The last command (m/s, rad/s) pulled inside node 0's speed octagon and yaw-rate limit,
+        so that the first rate limits are feasible."""
+        lp = self.limit_params
+        reach = float(np.max(np.cos(face0_rad) * u_last[0] + np.sin(face0_rad) * u_last[1]))
         reach /= lp.max_speed_m_s * self.inradius
         if reach > 1.0:
             u_last = u_last / reach
-        r_last = min(max(r_last, -lp.max_yaw_rate_rad_s), lp.max_yaw_rate_rad_s)
-        hi[self._rows_rate0] = self._normals @ u_last + lp.max_accel_m_s2 * dt_s * self.inradius
+        return u_last, min(max(r_last, -lp.max_yaw_rate_rad_s), lp.max_yaw_rate_rad_s)
+
+    def _write_coefficients(self, lin: _Linearisation, ref: Reference) -> np.ndarray:
+        """The per-step coefficients, in the order of _map_changing_coefficients, into A.data."""
+        los = -lin.n  # unit, toward the car
+        face = lin.face_rad
+        Ax = np.concatenate(
+            (
+                los.ravel(),
+                (-lin.j).ravel(),
+                np.stack((np.cos(face), np.sin(face)), axis=-1).ravel(),
+                self._view_gains(ref) * los[self._view_node, self._view_axis],
+            )
+        )
+        self.A.data[self._changing] = Ax
+        return Ax
+
+    def _view_gains(self, ref: Reference) -> np.ndarray:
+        """The view rows' gains on their cells: the acceleration's, plus the drag slope at the
+        node's reference speed on the velocity cells."""
+        speed = np.hypot(ref.states[:, VN], ref.states[:, VE])
+        return self._view_gain + self._view_drag_sign * self.loop.drag_slope_1_s(speed)[self._view_node]
+
+    def _bounds(
+        self,
+        x0: np.ndarray,
+        car: CarPrediction,
+        lin: _Linearisation,
+        u_last: np.ndarray,
+        r_last: float,
+        dt_s: float,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(l, u) of the rows before the shift to z_ref: the linearisation's constants, the
+        minimum distance (widened by the car's position sigma, at most halfway to R), node 0."""
+        lp, row = self.limit_params, self.lay.row
+        lo, hi = self._lo0.copy(), self._hi0.copy()
+        lo[row["distance"]] = hi[row["distance"]] = lin.d_offset_m
+        lo[row["e2"]] = hi[row["e2"]] = lin.e2_offset_rad
+        halfway = max(0.5 * (self.law_params.R + lp.min_distance_m), lp.min_distance_m)
+        lo[row["min_distance"]] = np.minimum(lp.min_distance_m + car.sigma_m, halfway)
+        self._first_node_bounds(lo, hi, x0, u_last, r_last, dt_s)
+        return lo, hi
+
+    def _first_node_bounds(
+        self, lo: np.ndarray, hi: np.ndarray, x0: np.ndarray, u_last: np.ndarray, r_last: float, dt_s: float
+    ) -> None:
+        """Node 0's rows: the model from x0, the rate limits against the last command over the
+        real control period dt_s, and the caps with x0's share of the acceleration."""
+        lp, lay, inscribed = self.limit_params, self.lay, self.inradius
+        dynamics = lay.first_rows("dynamics", STATES)
+        lo[dynamics] = hi[dynamics] = np.concatenate(
+            (self.Ad @ x0[0:3], self.Ad @ x0[3:6], self.Ady @ x0[6:8])
+        )
+        hi[lay.first_rows("speed_step", POLYGON_SIDES)] = (
+            self._normals @ u_last + lp.max_accel_m_s2 * dt_s * inscribed
+        )
         yaw_step = lp.max_yaw_accel_rad_s2 * dt_s
-        lo[self._row_yaw0], hi[self._row_yaw0] = r_last - yaw_step, r_last + yaw_step
+        yaw0 = lay.row["yaw_step"].start
+        lo[yaw0], hi[yaw0] = r_last - yaw_step, r_last + yaw_step
         a0 = self._normals @ np.array([self.c_acc @ x0[0:3], self.c_acc @ x0[3:6]])
-        if len(self._rows_acc0):
-            hi[self._rows_acc0] = self.loop.max_accel_m_s2 * self.inradius - a0
-        if len(self._rows_jerk0):
-            hi[self._rows_jerk0] = self.loop.max_jerk_m_s3 * self.dt_s * self.inradius + a0
+        hi[lay.first_rows("accel", POLYGON_SIDES)] = self.loop.max_accel_m_s2 * inscribed - a0
+        if self._jerk_capped:
+            hi[lay.first_rows("jerk", POLYGON_SIDES)] = self.loop.max_jerk_m_s3 * self.dt_s * inscribed + a0
 
+    def _step_cost_vector(self, car: CarPrediction, u_last: np.ndarray, r_last: float) -> np.ndarray:
+        """q this step: the constant part, the last command (the setpoints' first change) and the
+        car's velocity at the horizon (the terminal velocity)."""
+        lay, tvw = self.lay, self.pp.terminal_velocity_weight
         q = self._q0.copy()
-        if self.view is not None:
-            band_lo, band_hi, hold_tilt = self._view_band(car, los)
-            lo[self._rows_band_lo], hi[self._rows_band_hi] = band_lo, band_hi
-            aim = self.law_params.R + min(pp.band_target_m, self.law_params.R_max)
-            d_target = np.clip(aim, band_lo, band_hi)
-            q[self._d_cols] = -2.0 * self.dt_s * pp.distance_weight * d_target
-            a_lo, a_hi = self.view.forward_accel_range(d_ref[:-1])
-            # Never less tilt than keeping up with the car takes: a car the frame cannot hold at
-            # this distance is caught up with, not given up; well beyond the band, no cap at all
-            # (the nose-up tilt that keeps a far car in a down-tilted frame is flying away from it).
-            a_hi = np.maximum(a_hi, hold_tilt[:-1])
-            a_hi[d_ref[:-1] > self._view_uncapped_from_m] = math.inf
-            # rows alternate: +a - s <= a_hi, then -a - s <= -a_lo
-            hi[self._rows_view[0::2]] = a_hi
-            hi[self._rows_view[1::2]] = -a_lo
+        q[lay.u_col(0, UN)], q[lay.u_col(0, UE)] = -2.0 * self._w_u * u_last
+        q[lay.u_col(0, UR)] = -2.0 * self._w_r * r_last
+        q[lay.x_col(self.N, VN)] = -2.0 * tvw * car.vn_m_s[-1]
+        q[lay.x_col(self.N, VE)] = -2.0 * tvw * car.ve_m_s[-1]
+        return q
 
-        q[0:2] = -2.0 * self._w_u * u_last
-        q[2] = -2.0 * self._w_r * r_last
-        xN = self.x_col(N)
-        q[xN + 1] = -2.0 * pp.terminal_velocity_weight * car.vn_m_s[-1]
-        q[xN + 4] = -2.0 * pp.terminal_velocity_weight * car.ve_m_s[-1]
+    def _apply_view(
+        self, car: CarPrediction, lin: _Linearisation, lo: np.ndarray, hi: np.ndarray, q: np.ndarray
+    ) -> None:
+        """A fixed camera: the band where it sees the car, the aim clipped into it, and the range
+        of tilt toward the car on the view rows."""
+        p, pp, lay = self.law_params, self.pp, self.lay
+        band_lo, band_hi, hold_tilt = self._view_band(car, -lin.n)
+        lo[lay.row["band_lo"]], hi[lay.row["band_hi"]] = band_lo, band_hi
+        aim = p.R + min(pp.band_target_m, p.R_max)
+        q[lay.col["distance"]] = -2.0 * self.dt_s * pp.distance_weight * np.clip(aim, band_lo, band_hi)
+        d_ahead = lin.d_ref_m[:-1]  # the view rows' nodes, 1..N-1
+        a_lo, a_hi = self.view.forward_accel_range(d_ahead)
+        # Never less tilt than keeping up with the car takes: a car the frame cannot hold at
+        # this distance is caught up with, not given up; well beyond the band, no cap at all
+        # (the nose-up tilt that keeps a far car in a down-tilted frame is flying away from it).
+        a_hi = np.maximum(a_hi, hold_tilt[:-1])
+        a_hi[d_ahead > self._view_uncapped_from_m] = math.inf
+        view = lay.row["view"]
+        hi[view.start : view.stop : 2] = a_hi
+        hi[view.start + 1 : view.stop : 2] = -a_lo
 
-        z_ref = np.zeros(self.n)
-        z_ref[: self.off_x] = ref.inputs.ravel()
-        z_ref[self.off_x : self.off_d] = ref.states.ravel()
-        z_ref[self.off_d : self.off_e] = d_ref
-        z_ref[self.off_e : self.off_s] = e2_ref
-        Az = self.A @ z_ref
-        self._solver.update(q=q + self.P @ z_ref, l=lo - Az, u=hi - Az, Ax=Ax, Ax_idx=self._idx_changing)
-        self._solver.warm_start(x=np.zeros(self.n))
-        res = self._solver.solve(raise_error=False)
+    def _reference_point(self, ref: Reference, lin: _Linearisation) -> np.ndarray:
+        """z_ref: the reference's setpoints, states, d and e2; no slack."""
+        col = self.lay.col
+        z_ref = np.zeros(self.lay.n)
+        z_ref[col["inputs"]] = ref.inputs.ravel()
+        z_ref[col["states"]] = ref.states.ravel()
+        z_ref[col["distance"]] = lin.d_ref_m
+        z_ref[col["e2"]] = lin.e2_ref_rad
+        return z_ref
+
+    def _plan(self, res: Any, z_ref: np.ndarray) -> Plan | str:
+        """The plan from OSQP's result (a change from z_ref), or why there is none."""
         status = res.info.status_val
         if status == osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED:
-            return f"solver late (over {pp.solver_budget_ms:g} ms)"
+            return f"solver late (over {self.pp.solver_budget_ms:g} ms)"
         if status not in _ACCEPTED:
             return f"solver failed ({res.info.status})"
         if res.x is None or not np.all(np.isfinite(res.x)):
             return "solver returned non-finite values"
-        x = z_ref + res.x
+        z = z_ref + res.x
+        col, N = self.lay.col, self.N
         return Plan(
-            inputs=x[: INPUTS * N].reshape(N, INPUTS),
-            states=x[self.off_x : self.off_d].reshape(N, STATES),
-            distance_m=x[self.off_d : self.off_e],
-            e2_rad=x[self.off_e : self.off_s],
+            inputs=z[col["inputs"]].reshape(N, INPUTS),
+            states=z[col["states"]].reshape(N, STATES),
+            distance_m=z[col["distance"]],
+            e2_rad=z[col["e2"]],
             iterations=int(res.info.iter),
         )
