@@ -429,6 +429,7 @@ class TrackingQp:
         self.lay = _Layout(self.N, {name: len(g.lo) for name, g in groups.items()})
         grid = [[g.blocks.get(column) for column in _WIDTHS] for g in groups.values()]
         A = sp.bmat(grid, format="csc")
+        A.eliminate_zeros()  # kron keeps the zeros of a dense-looking block: no work for OSQP
         A.sort_indices()
         self._A_setup = A  # the placeholders: OSQP's scaling comes from the matrix it is set up with
         self.A = A.copy()  # the per-step values, written in place
@@ -522,7 +523,7 @@ class TrackingQp:
             )
         )
         P = sp.csc_matrix(P + _PROX * sp.eye(self.lay.n))
-        P.eliminate_zeros()
+        P.eliminate_zeros()  # as in A
         return P
 
     def _cost_vector(self) -> np.ndarray:
