@@ -200,15 +200,47 @@ def _difference(nodes: int) -> sp.dia_matrix:
     return sp.eye(nodes) - sp.eye(nodes, k=-1)
 
 
-class _Layout:
-    """Where the QP's variables (columns) and its constraint groups (rows) lie: each a
-    contiguous slice, node-major inside it."""
+# The solver takes the rows by kind, then node by node with the groups of a kind interleaved
+# (for each node: its dynamics; its geometry; its soft bounds; its setpoint limits, face by face;
+# its caps). The plan does not depend on the order, but OSQP's iterate within its iteration
+# budget does (its scaling and factorisation round off differently): this order is the one the
+# law's measured tables were flown with.
+_ROW_KINDS = (
+    ("dynamics",),
+    ("distance", "e2"),
+    ("band_lo", "band_hi", "min_distance", "e2_lo", "e2_hi", "slack_bounds"),
+    ("yaw_rate", "yaw_step", "speed", "speed_step"),
+    ("accel", "jerk"),
+    ("view",),
+)
 
-    def __init__(self, nodes: int, group_rows: dict[str, int]) -> None:
+
+def _solver_row_order(groups: dict[str, _Group]) -> np.ndarray:
+    """The assembled rows (the groups one after another) in the solver's order."""
+    keys = []
+    for g_name, g in groups.items():
+        kind = next(i for i, names in enumerate(_ROW_KINDS) if g_name in names)
+        k = np.arange(len(g.lo))
+        within = _ROW_KINDS[kind].index(g_name)
+        keys.append(np.column_stack((np.full_like(k, kind), k // g.per_node, k % g.per_node, 0 * k + within)))
+    kind, node, item, within = np.vstack(keys).T
+    return np.lexsort((within, item, node, kind))  # the last key sorts first
+
+
+class _Layout:
+    """Where the QP's variables (columns) and its constraint groups (rows) lie: each column
+    block a contiguous slice, node-major inside it; each group's rows, node-major, at their
+    places in the solver's row order (``order``: the assembled rows as the solver takes them)."""
+
+    def __init__(self, nodes: int, groups: dict[str, _Group]) -> None:
         self.nodes = nodes
         self.col = self._slices({name: w * nodes for name, w in _WIDTHS.items()})
-        self.row = self._slices(group_rows)
         self.n = self.col["slacks"].stop
+        self.order = _solver_row_order(groups)
+        place = np.empty_like(self.order)
+        place[self.order] = np.arange(len(self.order))
+        assembled = self._slices({name: len(g.lo) for name, g in groups.items()})
+        self.row = {name: place[s] for name, s in assembled.items()}
 
     @staticmethod
     def _slices(sizes: dict[str, int]) -> dict[str, slice]:
@@ -227,18 +259,20 @@ class _Layout:
         """Columns of slack i at every node."""
         return self.col["slacks"].start + SLACKS * np.arange(self.nodes) + i
 
-    def first_rows(self, group: str, count: int) -> slice:
+    def first_rows(self, group: str, count: int) -> np.ndarray:
         """The rows of node 0 in a group of count rows per node."""
-        return slice(self.row[group].start, self.row[group].start + count)
+        return self.row[group][:count]
 
 
 @dataclass(frozen=True, slots=True)
 class _Group:
-    """One constraint group: its blocks (by column block, the others zero) and bounds."""
+    """One constraint group: its blocks (by column block, the others zero), bounds, and how
+    many rows each node has (node-major)."""
 
     blocks: dict[str, sp.spmatrix]
     lo: np.ndarray
     hi: np.ndarray
+    per_node: int = 1
 
 
 @dataclass(frozen=True, slots=True)
@@ -302,7 +336,7 @@ class TrackingQp:
             "states": sp.eye(STATES * N) - sp.kron(sp.eye(N, k=-1), Ad),
             "inputs": -sp.kron(sp.eye(N), Bd),
         }
-        return {"dynamics": _Group(blocks, zero, zero)}
+        return {"dynamics": _Group(blocks, zero, zero, STATES)}
 
     def _geometry_rows(self) -> dict[str, _Group]:
         """d_k - n_k . p_k and e2_k - j_k . p_k + psi_k, equal to the linearisation's constants.
@@ -329,7 +363,9 @@ class TrackingQp:
             "min_distance": soft("distance", (S_MIN_DISTANCE,), 1.0, self.limit_params.min_distance_m, inf),
             "e2_lo": soft("e2", (S_E2_Q, S_E2_L), 1.0, -p.theta_max, inf),
             "e2_hi": soft("e2", (S_E2_Q, S_E2_L), -1.0, -inf, p.theta_max),
-            "slack_bounds": _Group({"slacks": sp.eye(SLACKS * N)}, np.zeros(SLACKS * N), np.tile(tops, N)),
+            "slack_bounds": _Group(
+                {"slacks": sp.eye(SLACKS * N)}, np.zeros(SLACKS * N), np.tile(tops, N), SLACKS
+            ),
         }
 
     def _setpoint_rows(self) -> dict[str, _Group]:
@@ -352,8 +388,9 @@ class TrackingQp:
                 {"inputs": sp.kron(eye, sp.vstack([_pick(INPUTS, UN, UE)] * sides))},
                 -inf * faces,
                 lp.max_speed_m_s * self.inradius * faces,
+                sides,
             ),
-            "speed_step": _Group({"inputs": sp.kron(D, octagon)}, -inf * faces, rate_m_s * faces),
+            "speed_step": _Group({"inputs": sp.kron(D, octagon)}, -inf * faces, rate_m_s * faces, sides),
         }
 
     def _accel_blocks(self) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
@@ -378,7 +415,7 @@ class TrackingQp:
             "states": sp.kron(sp.eye(N, k=-1), on_x),
             "slacks": sp.kron(sp.eye(N), slack),
         }
-        groups = {"accel": _Group(blocks, -inf * np.ones(faces), acc_cap * np.ones(faces))}
+        groups = {"accel": _Group(blocks, -inf * np.ones(faces), acc_cap * np.ones(faces), POLYGON_SIDES)}
         if self._jerk_capped:  # a_k+1 - a_k for k = 0..N-2
             jerk_cap = self.loop.max_jerk_m_s3 * self.dt_s * self.inradius
             later, now = sp.eye(N - 1, N, k=1), sp.eye(N - 1, N)
@@ -388,7 +425,7 @@ class TrackingQp:
                 "slacks": sp.kron(now, slack),
             }
             rows = faces - POLYGON_SIDES
-            groups["jerk"] = _Group(blocks, -inf * np.ones(rows), jerk_cap * np.ones(rows))
+            groups["jerk"] = _Group(blocks, -inf * np.ones(rows), jerk_cap * np.ones(rows), POLYGON_SIDES)
         return groups
 
     def _view_rows(self) -> dict[str, _Group]:
@@ -407,7 +444,7 @@ class TrackingQp:
             "slacks": sp.kron(sp.eye(N - 1, N, k=1), pair @ _pick(SLACKS, S_VIEW, value=-1.0)),
         }
         free = np.full(2 * (N - 1), math.inf)
-        return {"view": _Group(blocks, -free, free)}
+        return {"view": _Group(blocks, -free, free, 2)}
 
     def _view_state_entries(self) -> list[int]:
         """The (p, v, w) entries the view rows weigh: the acceleration's, and v for the drag."""
@@ -426,15 +463,15 @@ class TrackingQp:
             **self._cap_rows(),
             **self._view_rows(),
         }
-        self.lay = _Layout(self.N, {name: len(g.lo) for name, g in groups.items()})
+        self.lay = lay = _Layout(self.N, groups)
         grid = [[g.blocks.get(column) for column in _WIDTHS] for g in groups.values()]
-        A = sp.bmat(grid, format="csc")
+        A = sp.csc_matrix(sp.bmat(grid, format="csr")[lay.order])
         A.eliminate_zeros()  # kron keeps the zeros of a dense-looking block: no work for OSQP
         A.sort_indices()
         self._A_setup = A  # the placeholders: OSQP's scaling comes from the matrix it is set up with
         self.A = A.copy()  # the per-step values, written in place
-        self._lo0 = np.concatenate([g.lo for g in groups.values()])
-        self._hi0 = np.concatenate([g.hi for g in groups.values()])
+        self._lo0 = np.concatenate([g.lo for g in groups.values()])[lay.order]
+        self._hi0 = np.concatenate([g.hi for g in groups.values()])[lay.order]
         self._changing = self._map_changing_coefficients()
         self.P = self._cost_matrix()  # the full symmetric matrix, for P @ z_ref
         self._P_upper = sp.triu(self.P, format="csc")
@@ -448,10 +485,10 @@ class TrackingQp:
         p_cols = np.column_stack((lay.x_col(nodes, PN), lay.x_col(nodes, PE))).ravel()
         u_faces = np.repeat(np.arange(N), POLYGON_SIDES)
         cells = [
-            (np.repeat(np.arange(lay.row["distance"].start, lay.row["distance"].stop), 2), p_cols),
-            (np.repeat(np.arange(lay.row["e2"].start, lay.row["e2"].stop), 2), p_cols),
+            (np.repeat(lay.row["distance"], 2), p_cols),
+            (np.repeat(lay.row["e2"], 2), p_cols),
             (
-                np.repeat(np.arange(lay.row["speed"].start, lay.row["speed"].stop), 2),
+                np.repeat(lay.row["speed"], 2),
                 np.column_stack((lay.u_col(u_faces, UN), lay.u_col(u_faces, UE))).ravel(),
             ),
             self._map_view_cells(),
@@ -473,10 +510,10 @@ class TrackingQp:
             for e in self._view_state_entries()
         ]
         template += [(False, axis, d, axis, False) for axis in (0, 1)]
-        row0 = lay.row["view"].start
+        rows = lay.row["view"]
         cells = [
             (
-                row0 + 2 * (k - 1) + pair,
+                rows[2 * (k - 1) + pair],
                 lay.x_col(k, i) if state else lay.u_col(k, i),
                 sign * gain,
                 sign * is_v,
@@ -702,7 +739,7 @@ class TrackingQp:
             self._normals @ u_last + lp.max_accel_m_s2 * dt_s * inscribed
         )
         yaw_step = lp.max_yaw_accel_rad_s2 * dt_s
-        yaw0 = lay.row["yaw_step"].start
+        yaw0 = lay.row["yaw_step"][0]
         lo[yaw0], hi[yaw0] = r_last - yaw_step, r_last + yaw_step
         a0 = self._normals @ np.array([self.c_acc @ x0[0:3], self.c_acc @ x0[3:6]])
         hi[lay.first_rows("accel", POLYGON_SIDES)] = self.loop.max_accel_m_s2 * inscribed - a0
@@ -738,8 +775,8 @@ class TrackingQp:
         a_hi = np.maximum(a_hi, hold_tilt[:-1])
         a_hi[d_ahead > self._view_uncapped_from_m] = math.inf
         view = lay.row["view"]
-        hi[view.start : view.stop : 2] = a_hi
-        hi[view.start + 1 : view.stop : 2] = -a_lo
+        hi[view[0::2]] = a_hi
+        hi[view[1::2]] = -a_lo
 
     def _reference_point(self, ref: Reference, lin: _Linearisation) -> np.ndarray:
         """z_ref: the reference's setpoints, states, d and e2; no slack."""
