@@ -196,8 +196,10 @@ def print_tables(r: dict) -> None:  # type: ignore[type-arg]
         lost = max(o["lost_after_s"] for o in occ)
         rec = sorted(o["recovered_after_s"] for o in occ)
         print(f"  {m:5s} lost within {lost:.2f}; recovery median {rec[len(rec) // 2]:.2f} max {rec[-1]:.2f}")
-    print(f"\nswerves (double lane changes, {len(SWERVE_SEEDS)} seeds each): real-car detections rejected / "
-          "re-initialisations / detections")
+    print(
+        f"\nswerves (double lane changes, {len(SWERVE_SEEDS)} seeds each): real-car detections rejected / "
+        "re-initialisations / detections"
+    )
     for case in r[MODELS[0]]["swerves"]:
         cells = "".join(
             f"{r[m]['swerves'][case]['outlier']:8d} /{r[m]['swerves'][case]['reinitialised']:3d} /"

@@ -30,7 +30,6 @@ LAWS = NAMES  # companion.control: the paper's law and the baselines
 ESTIMATOR_MODELS = MODELS  # companion.estimation.estimator: the filter banks it can run
 GIMBAL_MODES = ("fixed", "track")
 ENGAGE_POLICIES = ("pilot", "auto")
-_WEIGHT = (1e-6, 1e6)  # the predictive law's cost weights, per second of plan
 
 
 @dataclass(frozen=True, slots=True)
@@ -68,7 +67,7 @@ class VehicleConfig:
         None,
         Key(
             "signing_key",
-            "MAVLink 2 signing: `\"\"` (off), 64 hex digits, or the path of a key file (64 hex digits or"
+            'MAVLink 2 signing: `""` (off), 64 hex digits, or the path of a key file (64 hex digits or'
             " 32 raw bytes). When set, everything the app sends is signed and unsigned, wrongly signed"
             " or replayed input is dropped (`RADIO_STATUS` excepted); the autopilot must have the same"
             " key. pymavlink backend only (`--backend mavsdk` with a key is refused, exit 2). The key is"
@@ -95,8 +94,8 @@ class DetectionsConfig:
         "",
         Key(
             "peer",
-            "the `--detections` link takes detections from this sender only, `\"host:port\"` (an IPv4"
-            " address or a host name, resolved at start); `\"\"`: from the first sender of a"
+            'the `--detections` link takes detections from this sender only, `"host:port"` (an IPv4'
+            ' address or a host name, resolved at start); `""`: from the first sender of a'
             " detection, kept for the run. Every other sender is dropped, counted"
             " (`detections_rx_wrong_address`), logged once and sent nothing. Only for a `udpin`"
             " `--detections` link (`udpout`, `tcp` and `serial` have one peer already); otherwise"
@@ -115,7 +114,7 @@ class DetectionsConfig:
         " model, the ground range of the highest ray the camera can see at the height flown (at"
         " least `vehicle.altitude_m`): a fixed camera's top image edge, `tilt_deg - vfov_deg/2`"
         " below the horizon, raised by the airframe's tilt at `limits.max_accel_m_s2` (`atan(a/g)`,"
-        " 22 deg at 4 m/s^2); for a gimbal that moves (`tracker.gimbal = \"track\"`, or"
+        ' 22 deg at 4 m/s^2); for a gimbal that moves (`tracker.gimbal = "track"`, or'
         " `GIMBAL_DEVICE_ATTITUDE_STATUS` received), and for a top edge flatter than that, 5 deg"
         " below the horizon: 11.4 times the height, 114 m at 10 m, beyond which one degree of"
         " pointing error moves the ground point by more than twice the height",
@@ -212,109 +211,9 @@ class TelemetryConfig:
     summary_period_s: float = number(10.0, "s", 0.5, 3600.0, "a summary log line this often (vehicle time)")
     log_dir: str = text(
         "",
-        "directory for the run's `mavlink.tlog` and `controller.csv`; `\"\"`: none. `--log-dir`"
-        " overrides it",
+        'directory for the run\'s `mavlink.tlog` and `controller.csv`; `""`: none. `--log-dir` overrides it',
         "path",
     )
-
-
-# The keys of dataclasses that live below the config and carry no declarations of their own
-# (their modules are owned elsewhere): field name -> declaration; the default is the field's.
-PREDICTIVE_KEYS = {
-    "horizon_s": Key("number", "how far ahead the plan looks", "s", 0.5, 5.0),
-    "nodes": Key("integer", "plan steps over the horizon", "", 4, 40),
-    "turn_decay_s": Key(
-        "number",
-        "the car's estimated turn rate is predicted to fade with this time constant (1000: held)",
-        "s",
-        0.1,
-        1000.0,
-    ),
-    "band_target_m": Key(
-        "number",
-        "the plan aims at d = R + band_target_m inside the band [R, R + R_max] (capped at R_max)",
-        "m",
-        0.0,
-        1000.0,
-    ),
-    "distance_weight": Key("number", "cost of (d - R - band_target_m)^2", "1/(m^2 s)", *_WEIGHT),
-    "band_weight": Key(
-        "number", "cost of leaving the band: quadratic for `band_huber_m`, then linear", "1/(m^2 s)", *_WEIGHT
-    ),
-    "band_huber_m": Key("number", "where the band cost turns from quadratic to linear", "m", 0.01, 100.0),
-    "pointing_weight": Key("number", "cost of e2^2", "1/(rad^2 s)", *_WEIGHT),
-    "pointing_bound_weight": Key(
-        "number",
-        "cost of |e2| beyond theta_max (quadratic for 0.1 rad, then linear)",
-        "1/(rad^2 s)",
-        *_WEIGHT,
-    ),
-    "accel_weight": Key(
-        "number", "cost of the velocity setpoint's acceleration squared", "1/((m/s^2)^2 s)", *_WEIGHT
-    ),
-    "yaw_accel_weight": Key(
-        "number", "cost of the yaw-rate setpoint's rate of change squared", "1/((rad/s^2)^2 s)", *_WEIGHT
-    ),
-    "terminal_velocity_weight": Key(
-        "number",
-        "cost of the vehicle's velocity against the car's at the horizon's end, squared (not per second)",
-        "1/(m/s)^2",
-        *_WEIGHT,
-    ),
-    "min_distance_weight": Key(
-        "number",
-        "exact penalty per m below the minimum distance (`limits.min_distance_m` plus the car's"
-        " predicted position sigma, at most halfway to R)",
-        "1/(m s)",
-        *_WEIGHT,
-    ),
-    "caps_weight": Key(
-        "number",
-        "exact penalty per m/s^2 over the autopilot's acceleration (ArduPilot: and jerk) caps",
-        "s/m",
-        *_WEIGHT,
-    ),
-    "view_weight": Key(
-        "number",
-        "a fixed camera (`tracker.gimbal = \"fixed\"`): exact penalty per m/s^2 of acceleration that"
-        " would pitch the camera off the car",
-        "s/m",
-        *_WEIGHT,
-    ),
-    "view_accel_room_m_s2": Key(
-        "number",
-        "a fixed camera: the acceleration toward the car its view still leaves the plan",
-        "m/s^2",
-        0.01,
-        20.0,
-    ),
-    "view_band_floor_m": Key(
-        "number",
-        "a fixed camera: how far below R the band may slide so that the car stays in the frame"
-        " (never closer than `limits.min_distance_m` + 1 m)",
-        "m",
-        0.01,
-        100.0,
-    ),
-    "psc_jerk_xy_m_s3": Key(
-        "number",
-        "ArduPilot's `PSC_JERK_XY`: the jerk limit of GUIDED's velocity shaping (its acceleration"
-        " limit is `limits.max_accel_m_s2`: set that to `WPNAV_ACCEL`/100)",
-        "m/s^3",
-        0.5,
-        50.0,
-    ),
-    "max_iter": Key("integer", "OSQP iterations per step: the budget that decides the plan", "", 1, 10000),
-    "solver_budget_ms": Key(
-        "number",
-        "OSQP's time limit per step: a later solve falls back to the paper's law for that step"
-        " (counted as NAMED_VALUE_FLOAT `fallbacks`, one STATUSTEXT)",
-        "ms",
-        0.1,
-        1000.0,
-    ),
-}
-_UNDECLARED = {PredictiveParams: PREDICTIVE_KEYS}
 
 
 @dataclass(frozen=True, slots=True)
@@ -360,12 +259,9 @@ class Entry:
 
 
 def _key_of(cls: type, f: Field[Any]) -> Key:
-    if KEY in f.metadata:
-        return f.metadata[KEY]
-    try:
-        return _UNDECLARED[cls][f.name]
-    except KeyError:
-        raise TypeError(f"{cls.__name__}.{f.name}: no config key declared (companion.config)") from None
+    if KEY not in f.metadata:
+        raise TypeError(f"{cls.__name__}.{f.name}: no config key declared (companion.config_keys)")
+    return f.metadata[KEY]
 
 
 def _entries() -> tuple[Entry, ...]:

@@ -197,7 +197,7 @@ def _event(te: Table, duration_s: float) -> Event:
         right_m=te.number("right_m", 0.0, -1000.0, 1000.0),
     )
     if event.kind != "target_jump" and (event.forward_m or event.right_m):
-        raise ScenarioError(f"{te.path}: forward_m and right_m are for kind = \"target_jump\" only")
+        raise ScenarioError(f'{te.path}: forward_m and right_m are for kind = "target_jump" only')
     te.done()
     return event
 

@@ -42,9 +42,7 @@ def straight() -> TargetModel:
 
 def sudden_turn() -> TargetModel:
     """Paper case 2: 5 m/s north, then a sudden turn at 30 deg/s."""
-    return TargetModel(
-        20.0, 0.0, 0.0, [Segment(TURN_START_S, 5.0), Segment(10.0, 5.0, math.radians(30.0))]
-    )
+    return TargetModel(20.0, 0.0, 0.0, [Segment(TURN_START_S, 5.0), Segment(10.0, 5.0, math.radians(30.0))])
 
 
 def zigzag() -> TargetModel:
@@ -158,9 +156,7 @@ def truth_of(track: str, rate_hz: float = RATE_HZ) -> list[TargetTruth]:
     return sample_track(make(), duration_s, 1.0 / rate_hz)
 
 
-def detections(
-    truth: list[TargetTruth], seed: int, deg: Degradation = Degradation()
-) -> list[Detection]:
+def detections(truth: list[TargetTruth], seed: int, deg: Degradation = Degradation()) -> list[Detection]:
     """Noisy detections of the visible truth samples, in arrival order."""
     rng = np.random.default_rng(seed)
     cov = np.eye(2) * POS_SIGMA_M**2
@@ -289,13 +285,14 @@ class RunResult:
     outliers_accepted: int = 0
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {k: np.asarray(getattr(self, k)) for k in self.__dataclass_fields__ if k not in
-                ("results", "outliers_injected", "outliers_accepted")}
+        return {
+            k: np.asarray(getattr(self, k))
+            for k in self.__dataclass_fields__
+            if k not in ("results", "outliers_injected", "outliers_accepted")
+        }
 
 
-def run(
-    params: EstimatorParams, truth: list[TargetTruth], dets: list[Detection]
-) -> RunResult:
+def run(params: EstimatorParams, truth: list[TargetTruth], dets: list[Detection]) -> RunResult:
     """Fuse each detection at its arrival, then estimate at every 15 Hz tick."""
     est = TargetEstimator(params)
     res = RunResult()
@@ -350,9 +347,7 @@ def accuracy(res: RunResult, from_s: float = 3.0) -> Accuracy:
         pos_rms_m=rms(a["pos_err_m"][sel]),
         speed_rms_m_s=rms(a["speed_err_m_s"][sel]),
         course_rms_deg=math.degrees(rms(a["course_err_rad"][sel])),
-        yaw_rate_rms_deg_s=math.degrees(
-            rms(a["yaw_rate_est_rad_s"][sel] - a["yaw_rate_true_rad_s"][sel])
-        ),
+        yaw_rate_rms_deg_s=math.degrees(rms(a["yaw_rate_est_rad_s"][sel] - a["yaw_rate_true_rad_s"][sel])),
     )
 
 
@@ -373,8 +368,14 @@ def mean_accuracy(
     runs = [seeded_run(params, track, seed, deg) for seed in seeds]
     pooled = RunResult()
     for r in runs:
-        for name in ("t_s", "pos_err_m", "speed_err_m_s", "course_err_rad",
-                     "yaw_rate_est_rad_s", "yaw_rate_true_rad_s"):
+        for name in (
+            "t_s",
+            "pos_err_m",
+            "speed_err_m_s",
+            "course_err_rad",
+            "yaw_rate_est_rad_s",
+            "yaw_rate_true_rad_s",
+        ):
             getattr(pooled, name).extend(getattr(r, name))
     return accuracy(pooled)
 

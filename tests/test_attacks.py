@@ -57,7 +57,6 @@ class Stranger(UdpSocket):
         self.sent[kind] += 1
 
 
-
 async def each_step(plant: Plant, t0_s: float, t1_s: float, act: Callable[[Plant], None]) -> None:
     """act(plant) once per plant step from plant time t0_s to t1_s."""
     await at_plant_time(plant, t0_s)
@@ -103,8 +102,17 @@ def hostile_frames(st: Stranger, plant: Plant, rng: random.Random) -> list[tuple
         cam.camera_tracking_image_status_encode(ACTIVE, 1, 1, rng.random(), rng.random(), *[0] * 5).pack(cam),
         cam.camera_tracking_image_status_encode(ACTIVE, 1, 1, bad, 0.5, *[0] * 5).pack(cam),
         cam.follow_target_encode(
-            ms, 3, round(near[0] * 1e7), round(near[1] * 1e7), h.alt_m, (rng.uniform(-40, 40), 0.0, 0.0),
-            (0, 0, 0), (1, 0, 0, 0), (0, 0, 0), (1, 1, 1), 0,
+            ms,
+            3,
+            round(near[0] * 1e7),
+            round(near[1] * 1e7),
+            h.alt_m,
+            (rng.uniform(-40, 40), 0.0, 0.0),
+            (0, 0, 0),
+            (1, 0, 0, 0),
+            (0, 0, 0),
+            (1, 1, 1),
+            0,
         ).pack(cam),
         gimbal.gimbal_device_attitude_status_encode(0, 0, ms, 32, [x / norm for x in q], 0, 0, 0, 0).pack(
             gimbal

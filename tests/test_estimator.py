@@ -97,8 +97,9 @@ def test_a_detection_not_newer_than_the_last_fused_one_is_dropped(model: str) ->
 def test_estimate_predicts_without_changing_the_filter(model: str) -> None:
     truth = truth_of("sudden_turn")
     dets = detections(truth, seed=5)
-    asked, quiet = TargetEstimator(EstimatorParams(model=model)), TargetEstimator(
-        EstimatorParams(model=model)
+    asked, quiet = (
+        TargetEstimator(EstimatorParams(model=model)),
+        TargetEstimator(EstimatorParams(model=model)),
     )
     for d in dets:
         asked.update(d.measurement)
@@ -237,8 +238,7 @@ def test_a_stopped_target_holds_its_heading_flagged_invalid_with_no_turn_rate(mo
     assert all(e.target.yaw_rate == 0.0 for e in stopped if e.target.speed < 0.5)
     invalid = [e for e in stopped if not e.heading_valid]
     assert len(invalid) > 0.8 * len(stopped)
-    assert all(abs(math.remainder(e.target.heading - math.radians(60.0), math.tau)) < 0.35
-               for e in invalid)
+    assert all(abs(math.remainder(e.target.heading - math.radians(60.0), math.tau)) < 0.35 for e in invalid)
 
 
 @pytest.mark.parametrize("model", MODELS)
@@ -283,8 +283,14 @@ def test_any_input_sequence_gives_known_results_and_finite_estimates(
         assert est.update(m) in RESULTS
         out = est.estimate(t + 0.1)
         if out is not None:
-            vals = [out.target.north, out.target.east, out.target.heading, out.target.speed,
-                    out.target.yaw_rate, out.quality]
+            vals = [
+                out.target.north,
+                out.target.east,
+                out.target.heading,
+                out.target.speed,
+                out.target.yaw_rate,
+                out.quality,
+            ]
             assert all(math.isfinite(v) for v in vals)
             assert np.all(np.isfinite(out.cov))
             assert out.target.speed >= 0.0 and 0.0 <= out.quality <= 1.0

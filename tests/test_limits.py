@@ -87,10 +87,20 @@ def test_limit_params_refuse_non_positive_values():
 any_float = st.floats(allow_nan=True, allow_infinity=True)
 
 
-@given(any_float, any_float, any_float, any_float, any_float, any_float, any_float, any_float,
-       st.floats(1e-4, 1.0))
-def test_output_is_always_finite_and_inside_every_limit(vx, vy, r, pvx, pvy, yaw_change, bearing,
-                                                         distance, dt):
+@given(
+    any_float,
+    any_float,
+    any_float,
+    any_float,
+    any_float,
+    any_float,
+    any_float,
+    any_float,
+    st.floats(1e-4, 1.0),
+)
+def test_output_is_always_finite_and_inside_every_limit(
+    vx, vy, r, pvx, pvy, yaw_change, bearing, distance, dt
+):
     prev = apply(Command(pvx, pvy, 0.0), None, dt, 0.0, 0.0, FAR, P)
     out = apply(Command(vx, vy, r), prev, dt, yaw_change, bearing, distance, P)
     assert all(math.isfinite(v) for v in (out.vx, out.vy, out.yaw_rate))

@@ -49,8 +49,10 @@ def test_case_2_vehicle_stays_behind_the_target_abs_e3_below_pi_over_2_throughou
 
 def test_case_2_forward_speed_and_yaw_rate_drop_when_the_turn_starts(turn):
     _, trace = turn
+
     def at(series, t):
         return series[round(t / 0.02)]
+
     # Just before the turn (t = 20 s) the vehicle cruises at the target's 5 m/s and no yaw rate.
     assert at(trace.cmd_speed, 19.9) == pytest.approx(5.0, abs=0.05)
     during = [trace.cmd_speed[i] for i, t in enumerate(trace.t_s) if 20.5 <= t <= 22.0]

@@ -39,7 +39,6 @@ class Stranger(UdpSocket):
         self.sock.sendto(msg.pack(self.mav), addr)
 
 
-
 async def stray_traffic(
     stranger: Stranger, plant: Plant, app: App, heartbeats: list[Any], sent: list[int]
 ) -> None:

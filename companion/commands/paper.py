@@ -43,9 +43,7 @@ def run(args: argparse.Namespace) -> int:
     trace = paper.run(scenario, params)
     m = paper.metrics(trace, scenario.settle_s)
     out_dir = args.out / scenario.name
-    paths = figures.write_figures(
-        paper.asdict(trace), out_dir, scenario.name, params.R, params.R_max
-    )
+    paths = figures.write_figures(paper.asdict(trace), out_dir, scenario.name, params.R, params.R_max)
     ok = claims_hold(args.case, m, params.R, params.R_max)
     print(f"case {args.case} ({scenario.description}), metrics after t = {m.settle_s:.0f} s:")
     print(f"  distance d          [{m.distance_min_m:.3f}, {m.distance_max_m:.3f}] m (R = {params.R:g})")

@@ -16,6 +16,7 @@ from companion.errors import UsageError
 
 log = logging.getLogger("companion")
 
+
 def setup_logging(verbose: bool) -> None:
     logging.basicConfig(
         level=logging.DEBUG if verbose else logging.INFO,

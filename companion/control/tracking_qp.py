@@ -46,6 +46,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from companion.config_keys import integer, number
 from companion.control import law, limits
 from companion.control.car_prediction import CarPrediction
 from companion.control.inner_loop import PSC_JERK_XY_DEFAULT_M_S3, InnerLoop
@@ -74,31 +75,81 @@ _RHO = 0.1
 _PROX = 0.01
 _MIN_LOS_M = 0.1  # below this the line of sight has no direction to linearise along
 
+_WEIGHT = (1e-6, 1e6)  # the cost weights' range, per second of plan
+
 
 @dataclass(frozen=True, slots=True)
 class PredictiveParams:
-    """The predictive law's horizon, cost weights and solver budget (configs/default.toml [predictive])."""
+    """The predictive law's horizon, cost weights and solver budget: the [predictive] keys."""
 
-    horizon_s: float = 2.0  # how far ahead the plan looks, s
-    nodes: int = 10  # plan steps over the horizon
-    turn_decay_s: float = 1.5  # the car's turn rate is predicted to fade with this time constant, s
-    band_target_m: float = 1.0  # aim at d = R + band_target_m inside the band [R, R + R_max], m
-    distance_weight: float = 3.0  # (d - R - band_target_m)^2, 1/(m^2 s)
-    band_weight: float = 20.0  # leaving [R, R + R_max], quadratic for band_huber_m then linear, 1/(m^2 s)
-    band_huber_m: float = 1.0
-    pointing_weight: float = 10.0  # e2^2, 1/(rad^2 s)
-    pointing_bound_weight: float = 200.0  # |e2| beyond theta_max (Huber, 0.1 rad), 1/(rad^2 s)
-    accel_weight: float = 0.05  # |setpoint acceleration|^2, 1/((m/s^2)^2 s)
-    yaw_accel_weight: float = 0.01  # (yaw-rate setpoint change / dt)^2, 1/((rad/s^2)^2 s)
-    terminal_velocity_weight: float = 1.0  # |v_N - car velocity at the horizon|^2, 1/(m/s)^2
-    min_distance_weight: float = 300.0  # exact penalty below the minimum distance, 1/(m s)
-    caps_weight: float = 100.0  # exact penalty over the autopilot's acceleration (jerk) caps, s/m
-    view_weight: float = 100.0  # penalty on acceleration that pitches a fixed camera off the car, s/m
-    view_accel_room_m_s2: float = 1.0  # a fixed camera's band leaves this much acceleration toward the car
-    view_band_floor_m: float = 2.5  # how far below R a fixed camera's band may slide, m
-    psc_jerk_xy_m_s3: float = PSC_JERK_XY_DEFAULT_M_S3  # ArduPilot's PSC_JERK_XY, its model's jerk cap
-    max_iter: int = 100  # OSQP iterations per step: the budget that decides the plan
-    solver_budget_ms: float = 5.0  # OSQP time_limit: a slower solve falls back, ms
+    horizon_s: float = number(2.0, "s", 0.5, 5.0, "how far ahead the plan looks")
+    nodes: int = integer(10, 4, 40, "plan steps over the horizon")
+    turn_decay_s: float = number(
+        1.5, "s", 0.1, 1000.0,
+        "the car's estimated turn rate is predicted to fade with this time constant (1000: held)",
+    )  # fmt: skip
+    band_target_m: float = number(
+        1.0, "m", 0.0, 1000.0,
+        "the plan aims at d = R + band_target_m inside the band [R, R + R_max] (capped at R_max)",
+    )  # fmt: skip
+    distance_weight: float = number(3.0, "1/(m^2 s)", *_WEIGHT, "cost of (d - R - band_target_m)^2")
+    band_weight: float = number(
+        20.0, "1/(m^2 s)", *_WEIGHT,
+        "cost of leaving the band: quadratic for `band_huber_m`, then linear",
+    )  # fmt: skip
+    band_huber_m: float = number(1.0, "m", 0.01, 100.0, "where the band cost turns from quadratic to linear")
+    pointing_weight: float = number(10.0, "1/(rad^2 s)", *_WEIGHT, "cost of e2^2")
+    pointing_bound_weight: float = number(
+        200.0, "1/(rad^2 s)", *_WEIGHT,
+        "cost of |e2| beyond theta_max (quadratic for 0.1 rad, then linear)",
+    )  # fmt: skip
+    accel_weight: float = number(
+        0.05, "1/((m/s^2)^2 s)", *_WEIGHT,
+        "cost of the velocity setpoint's acceleration squared",
+    )  # fmt: skip
+    yaw_accel_weight: float = number(
+        0.01, "1/((rad/s^2)^2 s)", *_WEIGHT,
+        "cost of the yaw-rate setpoint's rate of change squared",
+    )  # fmt: skip
+    terminal_velocity_weight: float = number(
+        1.0, "1/(m/s)^2", *_WEIGHT,
+        "cost of the vehicle's velocity against the car's at the horizon's end, squared (not per "
+        "second)",
+    )  # fmt: skip
+    min_distance_weight: float = number(
+        300.0, "1/(m s)", *_WEIGHT,
+        "exact penalty per m below the minimum distance (`limits.min_distance_m` plus the car's "
+        "predicted position sigma, at most halfway to R)",
+    )  # fmt: skip
+    caps_weight: float = number(
+        100.0, "s/m", *_WEIGHT,
+        "exact penalty per m/s^2 over the autopilot's acceleration (ArduPilot: and jerk) caps",
+    )  # fmt: skip
+    view_weight: float = number(
+        100.0, "s/m", *_WEIGHT,
+        "a fixed camera (`tracker.gimbal = \"fixed\"`): exact penalty per m/s^2 of acceleration that "
+        "would pitch the camera off the car",
+    )  # fmt: skip
+    view_accel_room_m_s2: float = number(
+        1.0, "m/s^2", 0.01, 20.0,
+        "a fixed camera: the acceleration toward the car its view still leaves the plan",
+    )  # fmt: skip
+    view_band_floor_m: float = number(
+        2.5, "m", 0.01, 100.0,
+        "a fixed camera: how far below R the band may slide so that the car stays in the frame (never"
+        " closer than `limits.min_distance_m` + 1 m)",
+    )  # fmt: skip
+    psc_jerk_xy_m_s3: float = number(
+        PSC_JERK_XY_DEFAULT_M_S3, "m/s^3", 0.5, 50.0,
+        "ArduPilot's `PSC_JERK_XY`: the jerk limit of GUIDED's velocity shaping (its acceleration "
+        "limit is `limits.max_accel_m_s2`: set that to `WPNAV_ACCEL`/100)",
+    )  # fmt: skip
+    max_iter: int = integer(100, 1, 10000, "OSQP iterations per step: the budget that decides the plan")
+    solver_budget_ms: float = number(
+        5.0, "ms", 0.1, 1000.0,
+        "OSQP's time limit per step: a later solve falls back to the paper's law for that step "
+        "(counted as NAMED_VALUE_FLOAT `fallbacks`, one STATUSTEXT)",
+    )  # fmt: skip
 
     def __post_init__(self) -> None:
         for name in (

@@ -123,9 +123,7 @@ class CtFilter(_ClosedFormLikelihoodKF):
         limit = self.noise.max_yaw_rate_rad_s
         x1[OMEGA] = min(max(x1[OMEGA], -limit), limit)
         self.F = Fj
-        self.Q = cartesian_process_noise(
-            self.dt_s, self.noise.ct_accel_psd_m2_s3, self.yaw_accel_psd_rad2_s3
-        )
+        self.Q = cartesian_process_noise(self.dt_s, self.noise.ct_accel_psd_m2_s3, self.yaw_accel_psd_rad2_s3)
         self.x = x1
         self.P = _symmetric(Fj @ self.P @ Fj.T + self.Q)
         self.x_prior = self.x.copy()
@@ -184,9 +182,7 @@ class ImmTrack:
 
     def save(self) -> list[tuple[Vector, Matrix]]:
         assert self.imm is not None
-        return [(f.x.copy(), f.P.copy()) for f in self.filters] + [
-            (self.imm.x.copy(), self.imm.P.copy())
-        ]
+        return [(f.x.copy(), f.P.copy()) for f in self.filters] + [(self.imm.x.copy(), self.imm.P.copy())]
 
     def restore(self, saved: list[tuple[Vector, Matrix]]) -> None:
         assert self.imm is not None
@@ -260,9 +256,7 @@ class CtrvTrack:
         assert self.startup is not None
         xp, Pp = cartesian_to_polar(self.startup.x, self.startup.P)
         n = self.noise
-        if xp[V] > n.ctrv_switch_speed_m_s and math.sqrt(Pp[PSI, PSI]) < (
-            n.ctrv_switch_heading_sigma_rad
-        ):
+        if xp[V] > n.ctrv_switch_speed_m_s and math.sqrt(Pp[PSI, PSI]) < (n.ctrv_switch_heading_sigma_rad):
             # the CV mode's omega is 0 by construction: give the turn rate its prior back
             Pp[OMEGA, :] = Pp[:, OMEGA] = 0.0
             Pp[OMEGA, OMEGA] = n.init_yaw_rate_sigma_rad_s**2
@@ -275,9 +269,7 @@ class CtrvTrack:
             self.startup.predict()
             return
         n = self.noise
-        self.ukf.Q = ctrv_process_noise(
-            self.ukf.x, dt_s, n.cv_accel_psd_m2_s3, n.ctrv_yaw_accel_psd_rad2_s3
-        )
+        self.ukf.Q = ctrv_process_noise(self.ukf.x, dt_s, n.cv_accel_psd_m2_s3, n.ctrv_yaw_accel_psd_rad2_s3)
         self.ukf.predict(dt=dt_s)
         self._constrain()
 

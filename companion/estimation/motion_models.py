@@ -52,9 +52,7 @@ def ct_transition(x: Vector, dt_s: float) -> tuple[Vector, Matrix]:
     n, e, vn, ve, w = (float(v) for v in x)
     A, B, dA, dB = turn_terms(w, dt_s)
     s, c = math.sin(w * dt_s), math.cos(w * dt_s)
-    x1 = np.array(
-        [n + vn * A - ve * B, e + vn * B + ve * A, vn * c - ve * s, vn * s + ve * c, w]
-    )
+    x1 = np.array([n + vn * A - ve * B, e + vn * B + ve * A, vn * c - ve * s, vn * s + ve * c, w])
     F = np.array(
         [
             [1.0, 0.0, A, -B, vn * dA - ve * dB],
@@ -75,9 +73,7 @@ def cv_transition_matrix(dt_s: float) -> Matrix:
     return F
 
 
-def cartesian_process_noise(
-    dt_s: float, accel_psd_m2_s3: float, yaw_accel_psd_rad2_s3: float
-) -> Matrix:
+def cartesian_process_noise(dt_s: float, accel_psd_m2_s3: float, yaw_accel_psd_rad2_s3: float) -> Matrix:
     """White-noise acceleration on (north, east) and white-noise yaw acceleration on omega.
 
     With ``yaw_accel_psd_rad2_s3`` the omega variance grows by psd * T (a random walk); the
@@ -124,9 +120,7 @@ def ctrv_process_noise(
     return Q
 
 
-def cartesian_to_polar(
-    x: Vector, P: Matrix, max_heading_sigma_rad: float = math.pi
-) -> tuple[Vector, Matrix]:
+def cartesian_to_polar(x: Vector, P: Matrix, max_heading_sigma_rad: float = math.pi) -> tuple[Vector, Matrix]:
     """[n, e, vn, ve, omega] -> [n, e, psi, v, omega] with the covariance through the Jacobian.
 
     At low speed the heading variance (1/v^2) is unbounded; it is capped at

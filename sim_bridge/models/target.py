@@ -109,7 +109,6 @@ class TargetModel:
         )
         return self.state
 
-
     def jump(self, forward_m: float, right_m: float) -> TargetTruth:
         """Teleport the target by (forward_m, right_m) relative to its course; speed and course
         kept. Not a motion (eq. 4 does not apply): the car the camera follows is another one."""
