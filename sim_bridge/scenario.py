@@ -183,6 +183,7 @@ def _camera(top: Table) -> Camera:
         vfov_deg=tc.number("vfov_deg", cd.vfov_deg, 1.0, 179.0),
         pan_deg=tc.number("pan_deg", cd.pan_deg, -180.0, 180.0),
         tilt_deg=tc.number("tilt_deg", cd.tilt_deg, -90.0, 90.0),
+        gimbal=tc.boolean("gimbal", cd.gimbal),
     )
     tc.done()
     return camera

@@ -34,7 +34,13 @@ from sim_bridge.autopilot import FLAVOURS, Autopilot, SetpointIn
 from sim_bridge.autopilot.base import FORCE_DISARM_MAGIC, mavlink
 from sim_bridge.clock import PlantClock, give_passes
 from sim_bridge.models.camera import Detection
-from sim_bridge.models.gimbal import body_to_ned, quaternion, vehicle_frame_quaternion
+from sim_bridge.models.gimbal import (
+    TILT_MAX_RAD,
+    TILT_MIN_RAD,
+    body_to_ned,
+    quaternion,
+    vehicle_frame_quaternion,
+)
 from sim_bridge.report import Sample, TraceWriter, write_report
 from sim_bridge.scenario import Scenario
 from sim_bridge.signing import setup as setup_signing
@@ -66,6 +72,14 @@ UNKNOWN_TO_PYMAVLINK: dict[str, tuple[int, int, Callable[[int], bytes]]] = {
     "LINK_NODE_STATUS": (8, 117, lambda us: struct.pack("<Q", us) + bytes(28)),
     "TIME_ESTIMATE_TO_TARGET": (380, 232, lambda us: b"\xff" * 20),
 }
+
+GIMBAL_CAP_FLAGS = (  # the plant's pan-tilt mount: pitch and yaw, following the vehicle or locked
+    mavlink.GIMBAL_MANAGER_CAP_FLAGS_HAS_PITCH_AXIS
+    | mavlink.GIMBAL_MANAGER_CAP_FLAGS_HAS_PITCH_FOLLOW
+    | mavlink.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_AXIS
+    | mavlink.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_FOLLOW
+    | mavlink.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_LOCK
+)
 
 # Streams a client may switch on with SET_MESSAGE_INTERVAL but that are off by default.
 OPTIONAL_STREAMS = ("ATTITUDE_QUATERNION", "EKF_STATUS_REPORT")
@@ -239,6 +253,10 @@ class Plant:
         self._tcp_writers: dict[int, asyncio.StreamWriter] = {}
         self._tcp_tasks: set[asyncio.Task[None]] = set()
         self._stream_defaults_s = {**DEFAULT_STREAMS_S, **flavour.extra_streams_s}
+        self.has_gimbal = scenario.camera.gimbal
+        self.params = self.autopilot.parameters()  # PARAM_VALUE's, in index order
+        if not self.has_gimbal:
+            del self._stream_defaults_s["GIMBAL_DEVICE_ATTITUDE_STATUS"]
         self._stream_steps = {name: 0 for name in OPTIONAL_STREAMS}
         self._stream_steps.update({name: self._steps(s) for name, s in self._stream_defaults_s.items()})
         self._stream_last: dict[str, int] = {}
@@ -512,6 +530,7 @@ class Plant:
             "TIMESYNC": self._timesync,
             "PING": self._ping,
             "AUTOPILOT_VERSION": self._autopilot_version,
+            "GIMBAL_MANAGER_INFORMATION": self._gimbal_manager_information,
         }
 
     @property
@@ -530,7 +549,8 @@ class Plant:
         gimbal = mav.heartbeat_encode(
             mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
         )
-        return [(COMPID_AUTOPILOT, autopilot), (COMPID_CAMERA, camera), (COMPID_GIMBAL, gimbal)]
+        beats = [(COMPID_AUTOPILOT, autopilot), (COMPID_CAMERA, camera)]
+        return [*beats, (COMPID_GIMBAL, gimbal)] if self.has_gimbal else beats
 
     def _attitude(self) -> list[tuple[int, Any]]:
         st = self.vehicle.state
@@ -641,6 +661,46 @@ class Plant:
         )
         return [(COMPID_AUTOPILOT, msg)]
 
+    def _gimbal_manager_information(self) -> list[tuple[int, Any]]:
+        """The autopilot's gimbal manager (PX4 and ArduPilot 4.3+ both run one), on request."""
+        msg = self._mav.gimbal_manager_information_encode(
+            self.clock.time_boot_ms,
+            GIMBAL_CAP_FLAGS,
+            COMPID_GIMBAL,
+            0.0,
+            0.0,
+            -TILT_MAX_RAD,
+            -TILT_MIN_RAD,
+            -math.pi,
+            math.pi,
+        )
+        return [(COMPID_AUTOPILOT, msg)]
+
+    def _param_request_read(self, msg: Any) -> None:
+        """PARAM_REQUEST_READ by name (param_index -1) or index, answered as the autopilots do:
+        one PARAM_VALUE, or nothing for a name they do not have."""
+        if msg.target_system != SYSID or msg.target_component not in (0, COMPID_AUTOPILOT):
+            return
+        names = list(self.params)
+        if msg.param_index >= 0:
+            name = names[msg.param_index] if msg.param_index < len(names) else None
+        else:
+            name = _param_name(msg.param_id)
+        if name in self.params:
+            self._send_param(name, names.index(name))
+
+    def _param_request_list(self, msg: Any) -> None:
+        if msg.target_system == SYSID and msg.target_component in (0, COMPID_AUTOPILOT):
+            for i, name in enumerate(self.params):
+                self._send_param(name, i)
+
+    def _send_param(self, name: str, index: int) -> None:
+        value = self.params[name]
+        out = self._mav.param_value_encode(
+            name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32, len(self.params), index
+        )
+        self._send(COMPID_AUTOPILOT, out)
+
     def _gimbal_status(
         self, ms: int, roll: float, pitch: float, pan: float, tilt: float, pan_rate: float, tilt_rate: float
     ) -> Any:
@@ -681,8 +741,9 @@ class Plant:
             )
             self._send(COMPID_CAMERA, msg)
             return
-        # The capture's stamp and pose: the gimbal status just before the detection.
-        self._send(COMPID_GIMBAL, self._gimbal_status(ms, det.roll, det.pitch, det.pan, det.tilt, 0.0, 0.0))
+        if self.has_gimbal:  # the capture's stamp and pose: the gimbal status just before it
+            status = self._gimbal_status(ms, det.roll, det.pitch, det.pan, det.tilt, 0.0, 0.0)
+            self._send(COMPID_GIMBAL, status)
         if det.source == "image":
             msg = mav.camera_tracking_image_status_encode(
                 mavlink.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE,
@@ -815,9 +876,13 @@ class Plant:
             result = self.autopilot.request_mode(mode, t)
             if self.autopilot.acks_set_mode:
                 self._ack(mavlink.MAVLINK_MSG_ID_SET_MODE, result, msg, COMPID_AUTOPILOT)
-        elif mtype == "GIMBAL_MANAGER_SET_PITCHYAW":
+        elif mtype == "GIMBAL_MANAGER_SET_PITCHYAW" and self.has_gimbal:
             if msg.target_component in (0, COMPID_AUTOPILOT, COMPID_GIMBAL):
                 self.gimbal.command(msg.pitch, msg.yaw, msg.pitch_rate, msg.yaw_rate, msg.flags)
+        elif mtype == "PARAM_REQUEST_READ":
+            self._param_request_read(msg)
+        elif mtype == "PARAM_REQUEST_LIST":
+            self._param_request_list(msg)
         elif mtype == "TIMESYNC":
             if msg.tc1 == 0:
                 self._send(
@@ -847,7 +912,7 @@ class Plant:
         responder = COMPID_AUTOPILOT if comp == 0 else comp
         result = mavlink.MAV_RESULT_UNSUPPORTED
         if cmd in (mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE):
-            if comp in (0, COMPID_AUTOPILOT, COMPID_GIMBAL):
+            if self.has_gimbal and comp in (0, COMPID_AUTOPILOT, COMPID_GIMBAL):
                 ok = cmd == mavlink.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE or self.gimbal.command(
                     math.radians(p[0]),
                     math.radians(p[1]),
@@ -891,11 +956,12 @@ class Plant:
         if cls is None:
             return None
         name = cls.msgname
-        return name if name in self._stream_steps or name == "AUTOPILOT_VERSION" else None
+        on_request = name == "AUTOPILOT_VERSION" or (name == "GIMBAL_MANAGER_INFORMATION" and self.has_gimbal)
+        return name if name in self._stream_steps or on_request else None
 
     def _set_interval(self, msg_id: int | None, interval_us: float) -> int:
         name = self._stream_name(msg_id)
-        if name is None or name == "AUTOPILOT_VERSION" or not math.isfinite(interval_us):
+        if name not in self._stream_steps or not math.isfinite(interval_us):
             return mavlink.MAV_RESULT_UNSUPPORTED
         if interval_us < 0:
             self._stream_steps[name] = 0
@@ -905,6 +971,12 @@ class Plant:
         else:
             self._stream_steps[name] = self._steps(interval_us * 1e-6)
         return mavlink.MAV_RESULT_ACCEPTED
+
+
+def _param_name(param_id: str | bytes) -> str:
+    """PARAM_REQUEST_READ's char[16] param_id (NUL-padded unless 16 long) as text."""
+    raw = param_id.encode("latin-1") if isinstance(param_id, str) else param_id
+    return raw.split(b"\0", 1)[0].decode("ascii", "replace")
 
 
 async def run_plant(

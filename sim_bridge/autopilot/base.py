@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import os
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, fields, is_dataclass
 from enum import Enum
 
 os.environ["MAVLINK20"] = "1"
@@ -120,6 +120,15 @@ class Autopilot(ABC):
         self.takeoff_down_m = st.down
         self.home_ne = (st.north, st.east)
         self.refused_modes: set[str] = set()  # fault injection: requests for these are DENIED
+
+    def parameters(self) -> dict[str, float]:
+        """The autopilot parameters the plant models, by their real names and in their units
+        (its inner loop's: Px4Params, ArduCopterParams), as PARAM_VALUE reports them."""
+        p = getattr(self.inner_loop, "params", None)
+        if p is None or not is_dataclass(p):
+            return {}
+        values = {f.name: getattr(p, f.name) for f in fields(p) if f.name.isupper()}
+        return {name: float(v) for name, v in values.items() if v is not None}
 
     # --- flavour hooks -------------------------------------------------------------------
     @abstractmethod

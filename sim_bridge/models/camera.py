@@ -48,6 +48,7 @@ class Camera:
     vfov_deg: float = 50.0
     pan_deg: float = 0.0
     tilt_deg: float = 45.0  # down from the horizon
+    gimbal: bool = True  # on a pan-tilt gimbal the autopilot manages; False: fixed at pan/tilt
 
 
 @dataclass(frozen=True, slots=True)
