@@ -50,6 +50,18 @@ class GimbalPoint:
 
 
 @dataclass(frozen=True, slots=True)
+class RequestGimbalInformation:
+    """MAV_CMD_REQUEST_MESSAGE for GIMBAL_MANAGER_INFORMATION: is there a gimbal to take?"""
+
+
+@dataclass(frozen=True, slots=True)
+class ReadParams:
+    """PARAM_REQUEST_READ for each name, from the autopilot."""
+
+    names: tuple[str, ...]
+
+
+@dataclass(frozen=True, slots=True)
 class NamedValues:
     """NAMED_VALUE_FLOAT d, e1, e2 for the GCS."""
 
@@ -84,4 +96,14 @@ class Record:
     engaged: bool
 
 
-Action = Setpoint | RequestMode | Notice | GimbalTake | GimbalPoint | NamedValues | Record
+Action = (
+    Setpoint
+    | RequestMode
+    | Notice
+    | GimbalTake
+    | GimbalPoint
+    | RequestGimbalInformation
+    | ReadParams
+    | NamedValues
+    | Record
+)

@@ -145,6 +145,10 @@ class App:
                     task.add_done_callback(self._mode_tasks.discard)
                 case act.GimbalTake():
                     self._spawn(self._gimbal_take())
+                case act.RequestGimbalInformation():
+                    self.backend.request_gimbal_information()
+                case act.ReadParams():
+                    self.backend.read_params(a.names)
 
     def _spawn(self, coro: Any) -> asyncio.Task[Any]:
         task = asyncio.get_running_loop().create_task(coro)

@@ -28,7 +28,7 @@ from strict_toml import Table, TomlError
 AUTOPILOTS = ("auto", "px4", "ardupilot")
 LAWS = NAMES  # companion.control: the paper's law and the baselines
 ESTIMATOR_MODELS = MODELS  # companion.estimation.estimator: the filter banks it can run
-GIMBAL_MODES = ("fixed", "track")
+GIMBAL_MODES = ("auto", "fixed", "track")
 ENGAGE_POLICIES = ("pilot", "auto")
 
 
@@ -183,9 +183,19 @@ class TrackerConfig:
         " one setpoint period: when the autopilot acts on it)",
     )
     gimbal: str = choice(
-        "fixed",
+        "auto",
         GIMBAL_MODES,
-        "`fixed`: leave the gimbal alone; `track`: take the gimbal and point it at the estimated target",
+        "`auto`: ask the autopilot for its gimbal manager (GIMBAL_MANAGER_INFORMATION) and, if one"
+        " answers within 3 s, take that gimbal and point it at the target, else a camera fixed at"
+        " `camera.pan_deg`/`tilt_deg` (the log says which); `fixed`: leave any gimbal alone;"
+        " `track`: take the gimbal and point it at the estimated target without asking",
+    )
+    read_limits: bool = flag(
+        True,
+        "read the autopilot's limit parameters at start (PX4 MPC_XY_VEL_MAX, MPC_TILTMAX_AIR,"
+        " MC_YAWRATE_MAX; ArduPilot WPNAV_ACCEL, ANGLE_MAX, ATC_RATE_Y_MAX, PSC_JERK_XY) and fly"
+        " within them: a `[limits]` value above the autopilot's is lowered to it, with a warning"
+        " naming both; PSC_JERK_XY replaces `predictive.psc_jerk_xy`",
     )
     engage: str = choice(
         "pilot",

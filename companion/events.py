@@ -68,6 +68,26 @@ class GimbalAttitude:
 
 
 @dataclass(frozen=True, slots=True)
+class GimbalManager:
+    """GIMBAL_MANAGER_INFORMATION from the autopilot: it manages a gimbal we may take (gimbal
+    protocol v2); its pitch (up positive) and yaw (vehicle frame) ranges, rad."""
+
+    device_id: int
+    pitch_min_rad: float
+    pitch_max_rad: float
+    yaw_min_rad: float
+    yaw_max_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class ParamValue:
+    """PARAM_VALUE from the autopilot: one parameter by name, in the autopilot's own units."""
+
+    name: str
+    value: float
+
+
+@dataclass(frozen=True, slots=True)
 class ImageDetection:
     """CAMERA_TRACKING_IMAGE_STATUS with an active track: the point, normalised 0..1."""
 
@@ -161,6 +181,8 @@ Event = (
     | Attitude
     | HomePosition
     | GimbalAttitude
+    | GimbalManager
+    | ParamValue
     | ImageDetection
     | GeoDetection
     | FollowTarget

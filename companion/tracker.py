@@ -22,12 +22,14 @@ from dataclasses import replace
 from companion import events as ev
 from companion.actions import Action, Notice, Setpoint
 from companion.config import Config
+from companion.control.autopilot_limits import fly_within
 from companion.estimation.confirmation import ConfirmationParams
 from companion.estimation.estimator import EstimatorParams, TargetEstimator, TargetSource
 from companion.tracking.control_step import ControlStep, Step
 from companion.tracking.counters import TrackerCounters
 from companion.tracking.gimbal import GimbalPointer
 from companion.tracking.intake import DetectionIntake
+from companion.tracking.limit_reading import LimitReading
 from companion.tracking.modes import STREAMING, Mode, ModeMachine
 from companion.tracking.report import StepReport
 from companion.values import VehiclePose
@@ -61,9 +63,12 @@ class Tracker:
         self.counters = TrackerCounters()
         self.modes = ModeMachine(cfg.tracker, cfg.vehicle.autopilot, engage)
         self.intake = DetectionIntake(cfg, estimator, self.counters)
+        self.gimbal = GimbalPointer(cfg.tracker.gimbal, cfg.camera)
         ap = self.modes.autopilot
-        self.control = ControlStep(cfg, ap.name if ap is not None else None, self.counters)
-        self.gimbal = GimbalPointer()
+        self.control = ControlStep(cfg, ap.name if ap is not None else None, self.counters, self.gimbal.moves)
+        self.limit_reading = LimitReading(cfg.tracker.read_limits)
+        self.vehicle_limits = cfg.limits  # what the vehicle will do: the autopilot's, once read
+        self.too_fast_said = False
         self.report = StepReport(cfg, self.counters)
         self.attitude: ev.Attitude | None = None
         self.vehicle_t_s: float | None = None
@@ -117,6 +122,10 @@ class Tracker:
                 return self.on_home(e)
             case ev.GimbalAttitude():
                 return self.on_gimbal(e)
+            case ev.GimbalManager():
+                return self.on_gimbal_manager(e)
+            case ev.ParamValue():
+                return self.on_param(e)
             case ev.ImageDetection() | ev.GeoDetection() | ev.FollowTarget():
                 return self.on_detection(e)
             case ev.BringupStarted():
@@ -148,6 +157,49 @@ class Tracker:
         self.intake.gimbal = g
         return []
 
+    def on_gimbal_manager(self, m: ev.GimbalManager) -> list[Action]:
+        out = self.gimbal.on_manager(m)
+        if out:
+            self._reconfigure(self.cfg)
+        return out
+
+    def on_param(self, p: ev.ParamValue) -> list[Action]:
+        return self._fly_within_autopilot() if self.limit_reading.on_param(p) else []
+
+    def _discover(self, t_s: float) -> list[Action]:
+        """At start, on vehicle time: the gimbal looked for and the autopilot's limits read."""
+        ap = self.modes.autopilot
+        out = self.gimbal.on_state(t_s)
+        reading = self.limit_reading
+        if not reading.done:
+            out += reading.on_state(t_s, ap.name if ap is not None else None)
+            if reading.done and reading.values:
+                out += self._fly_within_autopilot()
+        return out
+
+    def _fly_within_autopilot(self) -> list[Action]:
+        """The autopilot's limit parameters are in: the limits, the law and its loop model
+        within them (companion.control.autopilot_limits)."""
+        env = self.limit_reading.envelope()
+        commanded, lim, warnings = fly_within(self.cfg.limits, env)
+        pred = self.cfg.predictive
+        if env.jerk_xy_m_s3 is not None:
+            pred = replace(pred, psc_jerk_xy_m_s3=min(max(env.jerk_xy_m_s3.value, 0.5), 50.0))
+        self.vehicle_limits = lim
+        self._reconfigure(replace(self.cfg, limits=commanded, predictive=pred))
+        said = ", ".join(f"{n} {v:g}" for n, v in sorted(self.limit_reading.values.items()))
+        return [Notice(w, 4) for w in warnings] + [
+            Notice(
+                f"limits: {said}: flying at most {lim.max_speed_m_s:.3g} m/s, {lim.max_accel_m_s2:.3g} m/s^2"
+            )
+        ]
+
+    def _reconfigure(self, cfg: Config) -> None:
+        self.cfg = cfg
+        self.intake.cfg = cfg
+        self.intake.gimbal_moves = self.gimbal.moves
+        self.control.reconfigure(cfg, self.gimbal.moves, self.vehicle_limits)
+
     def on_detection(self, det: ev.ImageDetection | ev.GeoDetection | ev.FollowTarget) -> list[Action]:
         """A detection from an allowed camera/vision component."""
         self.intake.on_detection(det, self.vehicle_t_s)
@@ -171,6 +223,7 @@ class Tracker:
         self.earlier_t_s = []
         self.vehicle_t_s = lp.t_s
         att = self.attitude
+        out += self._discover(lp.t_s)
         out += self.modes.on_state(wall_s, has_attitude=att is not None)
         if att is None:
             return out  # no heading yet: the law cannot run
@@ -210,7 +263,7 @@ class Tracker:
             self.control.approach.restart()  # a track that starts (again): the approach envelope may apply
         height_m = self.home_down_m() - pose.down_m
         step, said = self.control.step(mode, est, mm.search(), lp, pose, dt_s, height_m)
-        out += said
+        out += said + self._too_fast(step)
         out.append(step.setpoint)
         self.last_setpoint, self.last_send_wall_s = step.setpoint, wall_s
         self.counters.setpoints += 1
@@ -223,8 +276,22 @@ class Tracker:
         out += self._point_gimbal(lp.t_s, pose, step, height_m)
         return out + self.report.summary_notice(lp.t_s, mm.mode.value)
 
+    def _too_fast(self, step: Step) -> list[Action]:
+        """A car faster than the vehicle may fly cannot be held: said once."""
+        max_speed = self.cfg.limits.max_speed_m_s
+        if self.too_fast_said or step.target is None or step.target.speed <= max_speed:
+            return []
+        self.too_fast_said = True
+        return [
+            Notice(
+                f"target at {step.target.speed:.1f} m/s is faster than the vehicle may fly"
+                f" ({max_speed:.3g} m/s): infeasible, it will open the distance",
+                4,
+            )
+        ]
+
     def _point_gimbal(self, t_s: float, pose: VehiclePose, step: Step, height_m: float) -> list[Action]:
-        if self.cfg.tracker.gimbal != "track" or step.target is None or step.look is None:
+        if step.target is None or step.look is None:
             return []
         return self.gimbal.point(t_s, pose, step.look, height_m)
 

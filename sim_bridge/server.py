@@ -35,8 +35,7 @@ from sim_bridge.autopilot.base import FORCE_DISARM_MAGIC, mavlink
 from sim_bridge.clock import PlantClock, give_passes
 from sim_bridge.models.camera import Detection
 from sim_bridge.models.gimbal import (
-    TILT_MAX_RAD,
-    TILT_MIN_RAD,
+    MANAGER_RANGES_RAD,
     body_to_ned,
     quaternion,
     vehicle_frame_quaternion,
@@ -669,10 +668,7 @@ class Plant:
             COMPID_GIMBAL,
             0.0,
             0.0,
-            -TILT_MAX_RAD,
-            -TILT_MIN_RAD,
-            -math.pi,
-            math.pi,
+            *MANAGER_RANGES_RAD,
         )
         return [(COMPID_AUTOPILOT, msg)]
 

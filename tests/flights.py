@@ -69,6 +69,12 @@ class RecordingWire:
     def named_values(self, nv: Any) -> None:
         pass
 
+    def request_gimbal_information(self) -> None:
+        pass
+
+    def read_params(self, names: tuple[str, ...]) -> None:
+        pass
+
 
 def wired_app(cfg: Config, wire: RecordingWire) -> App:
     """The app's shell and tracker on a RecordingWire (no loop: no commands, only what execute sends)."""

@@ -45,7 +45,7 @@ def test_degrees_are_converted_to_radians() -> None:
             "setpoint_rate_hz = 1.0: expected a number in [2, 500]",
         ),
         ({"tracker": {"setpoint_rate_hz": "fast"}}, "tracker.setpoint_rate_hz = 'fast'"),
-        ({"tracker": {"gimbal": "auto"}}, 'expected one of "fixed", "track"'),
+        ({"tracker": {"gimbal": "on"}}, 'expected one of "auto", "fixed", "track"'),
         ({"vehicle": {"sysid": 0}}, "vehicle.sysid = 0: expected an integer in [1, 255]"),
         ({"vehicle": {"sysid": True}}, "vehicle.sysid = True"),
         ({"law": {"R": math.nan}}, "law.R = nan"),

@@ -10,15 +10,24 @@ import numpy as np
 import pytest
 
 from companion import events as ev
-from companion.actions import GimbalPoint, GimbalTake, NamedValues, Notice, RequestMode
+from companion.actions import (
+    GimbalPoint,
+    GimbalTake,
+    NamedValues,
+    Notice,
+    ReadParams,
+    RequestGimbalInformation,
+    RequestMode,
+)
 from companion.config import Config
 from companion.estimation.estimator import Estimate, EstimatorParams, TargetEstimator
 from companion.mavlink.decode import Decoder
 from companion.mavlink.wire import mavlink2
 from companion.tracking.control_step import ControlStep
 from companion.tracking.counters import TrackerCounters
-from companion.tracking.gimbal import GIMBAL_PERIOD_S, GimbalPointer
+from companion.tracking.gimbal import GIMBAL_ASK_PERIOD_S, GIMBAL_DISCOVERY_S, GIMBAL_PERIOD_S, GimbalPointer
 from companion.tracking.intake import DetectionIntake
+from companion.tracking.limit_reading import PARAM_READ_S, LimitReading
 from companion.tracking.modes import Mode, ModeMachine
 from companion.tracking.report import StepReport
 from companion.values import TargetState, VehiclePose
@@ -189,7 +198,7 @@ def test_the_report_names_every_field_and_sends_named_values_at_their_rate() -> 
 
 
 def test_the_gimbal_is_taken_once_and_pointed_down_at_the_look_point_at_10_hz() -> None:
-    g = GimbalPointer()
+    g = GimbalPointer("track", CFG.camera)
     look = TargetState(10.0, 10.0, 0.0, 0.0, 0.0)
     first = g.point(0.0, POSE, look, height_m=10.0)
     assert isinstance(first[0], GimbalTake) and isinstance(first[1], GimbalPoint)
@@ -197,6 +206,62 @@ def test_the_gimbal_is_taken_once_and_pointed_down_at_the_look_point_at_10_hz() 
     assert first[1].yaw_rad == pytest.approx(math.pi / 4)
     assert g.point(GIMBAL_PERIOD_S / 2, POSE, look, 10.0) == []
     assert [type(a) for a in g.point(GIMBAL_PERIOD_S, POSE, look, 10.0)] == [GimbalPoint]
+
+
+MANAGER = ev.GimbalManager(154, math.radians(-90.0), math.radians(30.0), -math.pi, math.pi)
+
+
+def test_auto_asks_for_a_gimbal_manager_each_second_and_takes_the_one_that_answers() -> None:
+    g = GimbalPointer("auto", CFG.camera)
+    assert not g.moves and g.point(0.0, POSE, TargetState(10.0, 0.0, 0.0, 0.0, 0.0), 10.0) == []
+    asks = [t for t in np.arange(0.0, 2.0, 0.02) if g.on_state(float(t))]
+    assert asks == pytest.approx([0.0, GIMBAL_ASK_PERIOD_S])
+    said = g.on_manager(MANAGER)
+    assert g.moves and "taking it" in said[0].text
+    assert g.on_state(2.5) == [] and g.on_manager(MANAGER) == []  # found: no more asking, said once
+    look = TargetState(10.0, 0.0, 0.0, 0.0, 0.0)
+    first = g.point(3.0, POSE, look, height_m=100.0)
+    assert isinstance(first[0], GimbalTake)
+    assert first[1].pitch_rad == pytest.approx(-math.atan2(100.0, 10.0))
+
+
+def test_auto_without_an_answer_settles_on_the_fixed_mount_and_says_so() -> None:
+    g = GimbalPointer("auto", CFG.camera)
+    out = [a for t in np.arange(0.0, GIMBAL_DISCOVERY_S + 0.1, 0.02) for a in g.on_state(float(t))]
+    notices = [a for a in out if isinstance(a, Notice)]
+    assert sum(isinstance(a, RequestGimbalInformation) for a in out) == 3
+    assert len(notices) == 1 and "fixed camera at pan 0 deg, tilt 45 deg" in notices[0].text
+    assert not g.moves and g.on_state(10.0) == []
+
+
+@pytest.mark.parametrize("setting", ["fixed", "track"])
+def test_a_set_gimbal_setting_asks_nothing_and_ignores_a_manager(setting: str) -> None:
+    g = GimbalPointer(setting, CFG.camera)
+    assert g.on_state(0.0) == [] and g.on_manager(MANAGER) == []
+    assert g.moves is (setting == "track")
+
+
+def test_the_limit_reading_asks_again_for_the_missing_and_settles_with_what_came() -> None:
+    r = LimitReading(enabled=True)
+    assert r.on_state(0.0, None) == []  # the flavour not yet known: nothing to ask for
+    first = r.on_state(0.0, "ardupilot")
+    assert first == [ReadParams(("WPNAV_ACCEL", "ANGLE_MAX", "PSC_JERK_XY", "ATC_RATE_Y_MAX"))]
+    assert not r.on_param(ev.ParamValue("WPNAV_ACCEL", 250.0))
+    assert not r.on_param(ev.ParamValue("SOMETHING_ELSE", 1.0))
+    assert r.on_state(1.0, "ardupilot") == [ReadParams(("ANGLE_MAX", "PSC_JERK_XY", "ATC_RATE_Y_MAX"))]
+    late = r.on_state(PARAM_READ_S, "ardupilot")
+    assert r.done and "did not answer ANGLE_MAX, PSC_JERK_XY, ATC_RATE_Y_MAX" in late[0].text
+    env = r.envelope()
+    assert env.max_accel_m_s2 is not None and env.max_accel_m_s2.value == pytest.approx(2.5)
+
+
+def test_the_limit_reading_is_done_when_every_parameter_answered() -> None:
+    r = LimitReading(enabled=True)
+    r.on_state(0.0, "px4")
+    done = [r.on_param(ev.ParamValue(n, v)) for n, v in [("MPC_XY_VEL_MAX", 12.0), ("MPC_TILTMAX_AIR", 45.0),
+                                                          ("MC_YAWRATE_MAX", 200.0)]]  # fmt: skip
+    assert done == [False, False, True] and r.on_state(0.5, "px4") == []
+    assert LimitReading(enabled=False).on_state(0.0, "px4") == []
 
 
 # ---- the detection intake --------------------------------------------------------------

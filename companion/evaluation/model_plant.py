@@ -40,11 +40,11 @@ from sim_bridge.autopilot import FLAVOURS, SetpointIn
 from sim_bridge.autopilot.base import mavlink
 from sim_bridge.autopilot.timing import StreamTiming
 from sim_bridge.models.camera import Detection
-from sim_bridge.models.gimbal import vehicle_frame_quaternion
+from sim_bridge.models.gimbal import MANAGER_RANGES_RAD, vehicle_frame_quaternion
 from sim_bridge.models.target import TargetTruth
 from sim_bridge.report import Sample
 from sim_bridge.scenario import Scenario
-from sim_bridge.server import DEFAULT_STREAMS_S, STATE_MESSAGE
+from sim_bridge.server import COMPID_GIMBAL, DEFAULT_STREAMS_S, STATE_MESSAGE
 from sim_bridge.world import World
 
 TRACKED_STREAMS = ("HEARTBEAT", "HOME_POSITION", "GIMBAL_DEVICE_ATTITUDE_STATUS", "ATTITUDE", STATE_MESSAGE)
@@ -166,7 +166,7 @@ class ModelPlant:
                 lat, lon, alt = round(lat * 1e7) * 1e-7, round(lon * 1e7) * 1e-7, round(alt * 1000.0) * 1e-3
                 home = ev.HomePosition(lat, lon, alt, hn, he, 0.0)
                 self._execute(tr.on_home(home), t)
-            elif name == "GIMBAL_DEVICE_ATTITUDE_STATUS":
+            elif name == "GIMBAL_DEVICE_ATTITUDE_STATUS" and self.scenario.camera.gimbal:
                 q = vehicle_frame_quaternion(st.roll, st.pitch, pose.pan, pose.tilt)
                 self._execute(tr.on_gimbal(ev.GimbalAttitude(ms * 1e-3, q, _GIMBAL_YAW_IN_EARTH_FRAME)), t)
             elif name == "ATTITUDE":
@@ -191,8 +191,9 @@ class ModelPlant:
             vel = (det.vn, det.ve, det.vd)
             e = ev.FollowTarget(ms, round(lat * 1e7), round(lon * 1e7), alt, vel, (var, var, var))
         else:
-            q = vehicle_frame_quaternion(det.roll, det.pitch, det.pan, det.tilt)
-            self._execute(tr.on_gimbal(ev.GimbalAttitude(ms * 1e-3, q, _GIMBAL_YAW_IN_EARTH_FRAME)), t)
+            if self.scenario.camera.gimbal:  # the gimbal status sent just before the capture
+                q = vehicle_frame_quaternion(det.roll, det.pitch, det.pan, det.tilt)
+                self._execute(tr.on_gimbal(ev.GimbalAttitude(ms * 1e-3, q, _GIMBAL_YAW_IN_EARTH_FRAME)), t)
             if det.source == "image":
                 e = ev.ImageDetection(det.point_x, det.point_y)
             else:
@@ -225,10 +226,22 @@ class ModelPlant:
                     self.refused[refused] = self.refused.get(refused, 0) + 1
             elif isinstance(a, act.RequestMode):
                 self._request_mode(a.kind, 0, t)
-            elif isinstance(a, act.GimbalPoint):
+            elif isinstance(a, act.ReadParams):
+                self._answer_params(a.names, t)
+            elif isinstance(a, act.RequestGimbalInformation) and self.scenario.camera.gimbal:
+                manager = ev.GimbalManager(COMPID_GIMBAL, *MANAGER_RANGES_RAD)
+                self._execute(self.tracker.on_gimbal_manager(manager), t)
+            elif isinstance(a, act.GimbalPoint) and self.scenario.camera.gimbal:
                 self.world.gimbal.command(
                     a.pitch_rad, a.yaw_rad, math.nan, math.nan, GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME
                 )
+
+    def _answer_params(self, names: tuple[str, ...], t: float) -> None:
+        """PARAM_REQUEST_READ: a PARAM_VALUE for each name the autopilot has (the server's)."""
+        params = self.world.autopilot.parameters()
+        for name in names:
+            if name in params:
+                self._execute(self.tracker.on_param(ev.ParamValue(name, params[name])), t)
 
     def _request_mode(self, kind: str, attempt: int, t: float) -> None:
         """MAV_CMD_DO_SET_MODE with the flavour's params, as the backend sends and retries it."""

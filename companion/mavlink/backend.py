@@ -86,6 +86,13 @@ class Backend(Protocol):
     def gimbal_point(self, gp: GimbalPoint) -> None:
         """GIMBAL_MANAGER_SET_PITCHYAW."""
 
+    def request_gimbal_information(self) -> None:
+        """MAV_CMD_REQUEST_MESSAGE for GIMBAL_MANAGER_INFORMATION, not waited for: the answer
+        is the message itself."""
+
+    def read_params(self, names: tuple[str, ...]) -> None:
+        """PARAM_REQUEST_READ for each name: each answer comes back as a PARAM_VALUE."""
+
     def counters(self) -> dict[str, int]:
         """What was received, sent and dropped, by reason."""
 

@@ -9,6 +9,7 @@ reaches the estimator or the law, and neither do finite but impossible values (a
 from __future__ import annotations
 
 import math
+import struct
 from collections import Counter
 from collections.abc import Callable, Iterable
 from typing import Any
@@ -30,6 +31,7 @@ GIMBAL_FLAG_YAW_IN_VEHICLE_FRAME = 32
 GIMBAL_FLAG_YAW_IN_EARTH_FRAME = 64
 EKF_POS_HORIZ_ABS = 16  # EKF_STATUS_REPORT flags (ArduPilot: EKF_STATUS_FLAGS)
 EKF_CONST_POS_MODE = 128
+PARAM_TYPE_REAL32 = 9  # MAV_PARAM_TYPE_REAL32
 
 # Messages from the autopilot vs. messages from a camera or vision component.
 VEHICLE_TYPES = frozenset(
@@ -43,6 +45,8 @@ VEHICLE_TYPES = frozenset(
         "GPS_RAW_INT",
         "STATUSTEXT",
         "COMMAND_ACK",
+        "GIMBAL_MANAGER_INFORMATION",
+        "PARAM_VALUE",
     }
 )
 DETECTION_TYPES = frozenset(
@@ -133,6 +137,24 @@ class Decoder:
             if self.flavour is None:
                 return None  # not an autopilot the app knows (a GCS, a camera on its ids)
         return ev.Heartbeat(vehicle_mode(self.flavour, m.custom_mode, bool(m.base_mode & ARMED_FLAG)))
+
+    def _gimbal_manager_information(self, m: Any) -> ev.Event | None:
+        ranges = (m.pitch_min, m.pitch_max, m.yaw_min, m.yaw_max)
+        if not _within(MAX_YAW_RAD, *ranges) or m.pitch_min > m.pitch_max or m.yaw_min > m.yaw_max:
+            return None
+        return ev.GimbalManager(m.gimbal_device_id, *ranges)
+
+    def _param_value(self, m: Any) -> ev.Event | None:
+        """PX4 sends an integer parameter's bytes in the float (PARAM_ENCODE_BYTEWISE); ArduPilot
+        casts the integer to float."""
+        value = m.param_value
+        if m.param_type != PARAM_TYPE_REAL32 and self.flavour is not None and self.flavour.name == "px4":
+            value = float(struct.unpack("<i", struct.pack("<f", value))[0])
+        name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode("ascii", "replace")
+        name = name.split("\0", 1)[0]
+        if not math.isfinite(value) or not name:
+            return None
+        return ev.ParamValue(name, float(value))
 
     def _local_position_ned(self, m: Any) -> ev.Event | None:
         if not (_within(MAX_LOCAL_M, m.x, m.y, m.z) and _within(MAX_SPEED_M_S, m.vx, m.vy, m.vz)):

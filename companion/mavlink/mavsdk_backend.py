@@ -40,7 +40,12 @@ from companion.config import Config
 from companion.mavlink.backend import LinkBackend, OnEvent
 from companion.mavlink.flavours import MAV_CMD_DO_SET_MODE, Flavour
 from companion.mavlink.pymavlink_backend import MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE
-from companion.mavlink.wire import GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME, RESULT_NAMES
+from companion.mavlink.wire import (
+    GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME,
+    GIMBAL_MANAGER_INFORMATION_ID,
+    MAV_CMD_REQUEST_MESSAGE,
+    RESULT_NAMES,
+)
 
 DISCOVERY_TIMEOUT_S = 3600.0  # WAIT_VEHICLE shows the wait; the user stops it with Ctrl-C
 
@@ -222,6 +227,18 @@ class MavsdkBackend(LinkBackend):
              "flags": GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME, "gimbal_device_id": 0,
              "pitch": gp.pitch_rad, "yaw": gp.yaw_rad, "pitch_rate": None, "yaw_rate": None},
         )  # fmt: skip
+
+    def request_gimbal_information(self) -> None:
+        vc = self.cfg.vehicle
+        params = {"param1": GIMBAL_MANAGER_INFORMATION_ID} | {f"param{i}": 0.0 for i in range(2, 8)}
+        target = {"target_system": vc.sysid, "target_component": vc.compid}
+        self._send("COMMAND_LONG", target | {"command": MAV_CMD_REQUEST_MESSAGE, "confirmation": 0} | params)
+
+    def read_params(self, names: tuple[str, ...]) -> None:
+        vc = self.cfg.vehicle
+        for name in names:
+            target = {"target_system": vc.sysid, "target_component": vc.compid}
+            self._send("PARAM_REQUEST_READ", target | {"param_id": name, "param_index": -1})
 
     def counters(self) -> dict[str, int]:
         return self.counts | super().counters()

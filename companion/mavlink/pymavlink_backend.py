@@ -16,6 +16,8 @@ from companion.mavlink.backend import LinkBackend, OnEvent
 from companion.mavlink.flavours import MAV_CMD_DO_SET_MODE, Flavour
 from companion.mavlink.wire import (
     GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME,
+    GIMBAL_MANAGER_INFORMATION_ID,
+    MAV_CMD_REQUEST_MESSAGE,
     MAV_FRAME_BODY_NED,
     RESULT_NAMES,
     TYPE_MASK_VEL_YAWRATE,
@@ -143,6 +145,21 @@ class PymavlinkBackend(LinkBackend):
         return await self.command(
             MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, (vc.own_sysid, vc.own_compid, -1, -1, 0, 0, 0)
         )
+
+    def request_gimbal_information(self) -> None:
+        vc = self.cfg.vehicle
+        msg_id = GIMBAL_MANAGER_INFORMATION_ID
+        self.vehicle.send(
+            mavlink2.MAVLink_command_long_message(
+                vc.sysid, vc.compid, MAV_CMD_REQUEST_MESSAGE, 0, msg_id, 0, 0, 0, 0, 0, 0
+            )
+        )
+
+    def read_params(self, names: tuple[str, ...]) -> None:
+        vc = self.cfg.vehicle
+        for name in names:
+            msg = mavlink2.MAVLink_param_request_read_message(vc.sysid, vc.compid, name.encode(), -1)
+            self.vehicle.send(msg)
 
     # ---- streams ---------------------------------------------------------------------
 

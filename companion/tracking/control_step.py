@@ -38,9 +38,14 @@ class Step:
 class ControlStep:
     """The configured law with its limits and altitude hold, for one vehicle."""
 
-    def __init__(self, cfg: Config, autopilot: str | None, counters: TrackerCounters) -> None:
+    def __init__(
+        self, cfg: Config, autopilot: str | None, counters: TrackerCounters, gimbal_moves: bool = False
+    ) -> None:
         self.cfg = cfg
         self.counters = counters
+        self.autopilot = autopilot
+        self.gimbal_moves = gimbal_moves
+        self.vehicle_limits = cfg.limits  # what the vehicle can do: the law's and the approach's model
         self.controller = self._controller(autopilot)
         self.approach = limits.ApproachGate(cfg.law, cfg.limits)
         self.prev_cmd: limits.Command | None = None
@@ -49,17 +54,27 @@ class ControlStep:
         self.law_can_fall_back = False  # the law reported a fall-back state (ControlOutput.fallback)
 
     def _controller(self, autopilot: str | None) -> Controller:
-        """The configured law, for the autopilot as far as it is known (and the fixed camera's
-        view, which the predictive law keeps the car in)."""
+        """The configured law, for the autopilot as far as it is known (and a fixed camera's
+        view, which the predictive law keeps the car in; a gimbal that moves has none)."""
         cfg, cam = self.cfg, self.cfg.camera
         view = None
-        if cfg.tracker.gimbal == "fixed":
+        if not self.gimbal_moves:
             view = CameraView(math.radians(cam.tilt_deg), math.radians(cam.vfov_deg), cfg.vehicle.altitude_m)
-        return make_controller(cfg.law_name, cfg.law, cfg.limits, autopilot, cfg.predictive, view)
+        return make_controller(cfg.law_name, cfg.law, self.vehicle_limits, autopilot, cfg.predictive, view)
 
     def for_autopilot(self, autopilot: str) -> None:
         """The autopilot is known: the predictive law models its loop."""
+        self.autopilot = autopilot
         self.controller = self._controller(autopilot)
+
+    def reconfigure(self, cfg: Config, gimbal_moves: bool, vehicle_limits: limits.LimitParams) -> None:
+        """New limits (the autopilot's) or a camera found to move: the law and the approach
+        envelope made again for them. cfg.limits bound each command; vehicle_limits are what
+        the vehicle will do (the autopilot's acceleration), which the law and the approach's
+        braking model."""
+        self.cfg, self.gimbal_moves, self.vehicle_limits = cfg, gimbal_moves, vehicle_limits
+        self.controller = self._controller(self.autopilot)
+        self.approach = limits.ApproachGate(cfg.law, vehicle_limits)
 
     def step(
         self,

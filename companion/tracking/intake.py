@@ -42,6 +42,7 @@ class DetectionIntake:
         self.counters = counters
         self.poses: deque[_Pose] = deque()
         self.gimbal: ev.GimbalAttitude | None = None
+        self.gimbal_moves = cfg.tracker.gimbal == "track"  # a gimbal we point (the tracker says)
         self.home: ev.HomePosition | None = None
         self.geo_home: detections.Home | None = None  # the same home, as geo detections take it
 
@@ -143,5 +144,5 @@ class DetectionIntake:
         if not image:
             return math.inf
         height_m = max(cfg.vehicle.altitude_m, self.home_down_m() - pose.down_m)
-        gimbal_moves = cfg.tracker.gimbal == "track" or self.gimbal is not None
-        return plausibility.default_max_range_m(cfg.camera, height_m, gimbal_moves, cfg.limits.max_accel_m_s2)
+        moves = self.gimbal_moves or self.gimbal is not None
+        return plausibility.default_max_range_m(cfg.camera, height_m, moves, cfg.limits.max_accel_m_s2)

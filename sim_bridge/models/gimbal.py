@@ -18,6 +18,9 @@ MAX_PAN_RATE_RAD_S = math.radians(90.0)
 MAX_TILT_RATE_RAD_S = math.radians(60.0)
 TILT_MIN_RAD = math.radians(-30.0)  # up
 TILT_MAX_RAD = math.radians(90.0)  # straight down
+# What its manager announces (GIMBAL_MANAGER_INFORMATION): pitch (up positive) min/max, yaw
+# (vehicle frame) min/max, rad.
+MANAGER_RANGES_RAD = (-TILT_MAX_RAD, -TILT_MIN_RAD, -math.pi, math.pi)
 FLAGS_EARTH_YAW = 16 | 64  # GIMBAL_MANAGER_FLAGS_YAW_LOCK | GIMBAL_MANAGER_FLAGS_YAW_IN_EARTH_FRAME
 
 
