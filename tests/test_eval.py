@@ -111,6 +111,7 @@ def test_a_car_faster_than_the_airframe_is_lost_held_and_marked_infeasible(short
     fast = fast.replace("max_speed = 18.0", "max_speed = 12.0").replace(
         "duration_s = 12.0", "duration_s = 16.0"
     )
+    fast = fast.replace("[camera]\n", "[camera]\ngimbal = false\n")  # the nose camera loses it at once
     path = short_suite / "fast.toml"
     path.write_text(fast, encoding="utf-8")
     r = evaluation.fly(RunSpec(str(path), "paper", 3.0, 0, "oracle", search=False))  # COAST -> HOLD
