@@ -1,8 +1,10 @@
 """The asyncio shell around the pure core: backend events -> tracker -> actions -> backend.
 
 One receive path per link (the backend's transports call back into the loop, nothing polls),
-one wall-clock timer at setpoint_rate_hz for the watchdog and the link timeout, the
-backend's 1 Hz HEARTBEAT. The control step itself runs inside the tracker on each new
+one timer at setpoint_rate_hz for the watchdog and the link timeout, the backend's 1 Hz
+HEARTBEAT. The timer, the bring-up's waits and every time handed to the tracker are on the
+clock ``[tracker] clock`` names (companion.clocks): the wall clock on a real flight, the
+vehicle's time in a lockstep simulation. The control step itself runs inside the tracker on each new
 LOCAL_POSITION_NED. Commands that wait for an ACK run as tasks so the stream never stalls.
 SIGINT/SIGTERM: the tracker's shutdown actions (zero setpoint, hold mode if in control),
 then exit 0. A vehicle link whose stream ends (serial device unplugged, TCP closed) stops the
@@ -16,13 +18,13 @@ import contextlib
 import gc
 import logging
 import signal
-import time
 from dataclasses import dataclass
 from typing import Any
 
 from companion import actions as act
 from companion import events as ev
 from companion import tracker as tr
+from companion.clocks import Clock, WallClock
 from companion.errors import RuntimeFailure
 from companion.mavlink.backend import Backend
 from companion.mavlink.flavours import Flavour, flavour_named
@@ -81,8 +83,10 @@ class App:
         telemetry: Telemetry,
         bringup: Bringup | None = None,
         freeze_gc: bool = False,
+        clock: Clock | None = None,
     ) -> None:
         self.backend = backend
+        self.clock = clock or WallClock()  # the backend's: it stamps the events it delivers
         self.tracker = tracker
         self.telemetry = telemetry
         self.bringup = bringup
@@ -100,7 +104,7 @@ class App:
 
     # ---- events --------------------------------------------------------------------
 
-    def on_event(self, e: ev.Event, wall_s: float) -> None:
+    def on_event(self, e: ev.Event, now_s: float) -> None:
         """A backend's event: the tracker's to answer; the shell keeps what its bring-up and
         the log need."""
         match e:
@@ -116,18 +120,18 @@ class App:
                 log.error("%s", e.text)
                 self.link_failure = e.text
                 self.stop.set()
-        actions = self.tracker.handle(e, wall_s)
+        actions = self.tracker.handle(e, now_s)
         self.state_changed.set()
-        self.execute(actions, wall_s)
+        self.execute(actions, now_s)
 
-    def execute(self, actions: list[act.Action], wall_s: float) -> None:
+    def execute(self, actions: list[act.Action], now_s: float) -> None:
         for a in actions:
             match a:
                 case act.Setpoint():
                     self.backend.send_setpoint(a)
-                    self.telemetry.rate.sent(wall_s)
+                    self.telemetry.rate.sent(now_s)
                 case act.Record():
-                    self.telemetry.record(a, wall_s)
+                    self.telemetry.record(a, now_s)
                 case act.NamedValues():
                     self.backend.named_values(a)
                 case act.GimbalPoint():
@@ -159,7 +163,7 @@ class App:
 
     def _tell(self, e: ev.Event) -> None:
         """The shell's own happening, to the tracker as an event."""
-        now = time.monotonic()
+        now = self.clock.now_s()
         self.execute(self.tracker.handle(e, now), now)
 
     async def _request_mode(self, kind: str) -> bool:
@@ -179,22 +183,22 @@ class App:
     async def _timer(self) -> None:
         period = self.tracker.period_s
         while True:
-            await asyncio.sleep(period)  # the watchdog's own period (wall clock by design)
-            now = time.monotonic()
+            await self.clock.sleep(period)  # the watchdog's own period, on the app's clock
+            now = self.clock.now_s()
             self.execute(self.tracker.on_timer(now), now)
 
     # ---- bring-up (SITL: --arm --takeoff) ---------------------------------------------
 
     async def _wait_for(self, what: str, cond: Any, timeout_s: float) -> None:
         """Until cond() holds, re-checked on each vehicle event; TimeoutError(what) after timeout_s."""
-        deadline = time.monotonic() + timeout_s
+        deadline = self.clock.now_s() + timeout_s
         while not cond():
-            remaining = deadline - time.monotonic()
+            remaining = deadline - self.clock.now_s()
             if remaining <= 0.0:
                 raise TimeoutError(what)
             self.state_changed.clear()
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self.state_changed.wait(), remaining)
+                await self.clock.wait_for(self.state_changed.wait(), remaining)
 
     def _offboard(self) -> bool:
         """The vehicle is in OFFBOARD/GUIDED, as its last HEARTBEAT says."""
@@ -204,7 +208,7 @@ class App:
     async def _bringup(self, b: Bringup) -> None:
         t = self.tracker
         self._tell(ev.BringupStarted())
-        await asyncio.wait_for(self.heartbeat_seen.wait(), b.timeout_s)
+        await self.clock.wait_for(self.heartbeat_seen.wait(), b.timeout_s)
         flavour = self._flavour()
         assert flavour is not None  # set by the first heartbeat
         log.info("bring-up: waiting until %s can arm", flavour.name)
@@ -231,7 +235,7 @@ class App:
             ok, reason = await self.backend.arm()
             if not ok:
                 log.warning("bring-up: arming refused: %s (attempt %d)", reason, attempt + 1)
-                await asyncio.sleep(1.0)  # let the autopilot's state settle before asking again
+                await self.clock.sleep(1.0)  # let the autopilot's state settle before asking again
                 continue
             assert t.home is not None
             ok, reason = await self.backend.takeoff(flavour, b.height_m, t.home.alt_m)
@@ -278,7 +282,7 @@ class App:
         finally:
             self.closing = True
             timer.cancel()
-            self.execute(self.tracker.shutdown(), time.monotonic())
+            self.execute(self.tracker.shutdown(), self.clock.now_s())
             holds = [t for t in self._mode_tasks if not t.done()]
             if holds and self.link_failure is None:  # nobody can answer on a dead link
                 with contextlib.suppress(TimeoutError):

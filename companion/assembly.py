@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from companion.app import App, Bringup
+from companion.clocks import Clock, make_clock
 from companion.config import Config
 from companion.errors import UsageError
 from companion.mavlink.backend import Backend
@@ -20,7 +21,12 @@ BACKENDS = ("pymavlink", "mavsdk")
 
 
 def make_backend(
-    cfg: Config, name: str, connect: str, detections: str | None, log_dir: Path | None
+    cfg: Config,
+    name: str,
+    connect: str,
+    detections: str | None,
+    log_dir: Path | None,
+    clock: Clock | None = None,
 ) -> Backend:
     parse_url(connect)  # a bad URL is a usage error before anything opens
     if detections is not None:
@@ -39,10 +45,10 @@ def make_backend(
             raise UsageError("vehicle.signing_key: the mavsdk backend does not sign; use --backend pymavlink")
         from companion.mavlink.mavsdk_backend import MavsdkBackend  # the C++ library loads lazily
 
-        return MavsdkBackend(cfg, connect, detections, log_dir)
+        return MavsdkBackend(cfg, connect, detections, log_dir, clock)
     from companion.mavlink.pymavlink_backend import PymavlinkBackend
 
-    return PymavlinkBackend(cfg, connect, detections, log_dir)
+    return PymavlinkBackend(cfg, connect, detections, log_dir, clock)
 
 
 def make_app(
@@ -55,6 +61,7 @@ def make_app(
     live: bool | None = None,
     freeze_gc: bool = False,
 ) -> App:
-    backend = make_backend(cfg, backend_name, cfg.vehicle.connect, detections, log_dir)
+    clock = make_clock(cfg.tracker.clock)  # one for the backend's stamps and the app's waits
+    backend = make_backend(cfg, backend_name, cfg.vehicle.connect, detections, log_dir, clock)
     tracker = Tracker(cfg, make_estimator(cfg), engage=engage)
-    return App(backend, tracker, Telemetry(log_dir, live), bringup, freeze_gc)
+    return App(backend, tracker, Telemetry(log_dir, live), bringup, freeze_gc, clock)

@@ -30,6 +30,7 @@ LAWS = NAMES  # companion.control: the paper's law and the baselines
 ESTIMATOR_MODELS = MODELS  # companion.estimation.estimator: the filter banks it can run
 GIMBAL_MODES = ("fixed", "track")
 ENGAGE_POLICIES = ("pilot", "auto")
+CLOCKS = ("wall", "vehicle")  # companion.clocks
 
 
 @dataclass(frozen=True, slots=True)
@@ -140,8 +141,17 @@ class TrackerConfig:
         "Hz",
         2.0,
         500.0,
-        "setpoint stream rate (control steps run on vehicle time; a wall-clock watchdog re-sends at"
-        " this rate)",
+        "setpoint stream rate (control steps run on vehicle time; a watchdog on `clock`'s time"
+        " re-sends at this rate)",
+    )
+    clock: str = choice(
+        "wall",
+        CLOCKS,
+        "the time the app's timeouts, stream watchdog and command waits run on: `wall` (the host's"
+        " clock: a real flight); `vehicle` (the vehicle's time_boot_ms: a lockstep simulation,"
+        " whose plant stands still while it waits for the app, so that a loaded host slows the"
+        " flight without changing it; the predictive law's wall-clock `solver_budget_ms` is then"
+        " off). The demo and the evaluation's lockstep flights set `vehicle`",
     )
     coast_s: float = number(
         3.0, "s", 0.0, 60.0, "follow the prediction this long without a detection, then SEARCH (or HOLD)"
@@ -168,11 +178,11 @@ class TrackerConfig:
         "s",
         0.5,
         60.0,
-        "no HEARTBEAT and no vehicle state from the autopilot this long (wall clock): LINK_LOST, stop"
-        " for good",
+        "no HEARTBEAT and no vehicle state from the autopilot this long (`clock`'s time): LINK_LOST,"
+        " stop for good",
     )
     state_timeout_s: float = number(
-        0.5, "s", 0.05, 10.0, "no vehicle state this long (wall clock): the stream sends zero velocity"
+        0.5, "s", 0.05, 10.0, "no vehicle state this long (`clock`'s time): the stream sends zero velocity"
     )
     prediction_lead_s: float = number(
         0.02,
@@ -199,7 +209,7 @@ class TrackerConfig:
         " can hand control back by selecting OFFBOARD/GUIDED again; the app never asks for it",
     )
     command_retries: int = integer(3, 0, 20, "retries of a refused or unanswered command")
-    command_timeout_s: float = number(1.0, "s", 0.05, 30.0, "wait for each COMMAND_ACK")
+    command_timeout_s: float = number(1.0, "s", 0.05, 30.0, "wait for each COMMAND_ACK (`clock`'s time)")
 
 
 @dataclass(frozen=True, slots=True)

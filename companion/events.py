@@ -1,9 +1,10 @@
 """What a backend delivers to the tracker: typed, validated values, never raw MAVLink.
 
 Every float here is finite (decode.py drops messages that are not); times are vehicle
-time in seconds (the autopilot's time_boot_ms / 1000) unless named wall_s. Bit fields and
-enumerations are decoded where they arrive (companion.mavlink): modes by name, flags as
-booleans. The shell's own happenings (bring-up, a refused command) are events too.
+time in seconds (the autopilot's time_boot_ms / 1000) unless named now_s (the shell's clock,
+companion.clocks). Bit fields and enumerations are decoded where they arrive
+(companion.mavlink): modes by name, flags as booleans. The shell's own happenings (bring-up,
+a refused command) are events too.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 The .tlog of all MAVLink is written by the links (companion.mavlink.tlog); this module writes
 `controller.csv` (one row per control step: tracker.Record's fields) next to it, and on a
 terminal redraws one status line (mode, d, e2, target speed, setpoint rate) a few times a
-second of wall time.
+second. Times are the app's clock's (companion.clocks): the wall clock on a real flight.
 """
 
 from __future__ import annotations
@@ -28,18 +28,18 @@ _ROW = operator.attrgetter(*CSV_COLUMNS)
 
 
 class SetpointRate:
-    """Setpoints per second of wall time over the last second."""
+    """Setpoints per second of the app's clock over its last second."""
 
     def __init__(self) -> None:
         self._times: deque[float] = deque()
 
-    def sent(self, wall_s: float) -> None:
-        self._times.append(wall_s)
-        while self._times and self._times[0] < wall_s - 1.0:
+    def sent(self, now_s: float) -> None:
+        self._times.append(now_s)
+        while self._times and self._times[0] < now_s - 1.0:
             self._times.popleft()
 
-    def hz(self, wall_s: float) -> float:
-        while self._times and self._times[0] < wall_s - 1.0:
+    def hz(self, now_s: float) -> float:
+        while self._times and self._times[0] < now_s - 1.0:
             self._times.popleft()
         return float(len(self._times))
 
@@ -49,7 +49,7 @@ class Telemetry:
         self.stream = stream or sys.stderr
         self.live = self.stream.isatty() if live is None else live
         self.rate = SetpointRate()
-        self._last_status_wall_s = -math.inf
+        self._last_status_s = -math.inf
         self._csv_file: TextIO | None = None
         self._csv: Any = None  # csv.writer has no public type
         if log_dir is not None:
@@ -58,12 +58,12 @@ class Telemetry:
             self._csv = csv.writer(self._csv_file)
             self._csv.writerow(CSV_COLUMNS)
 
-    def record(self, rec: Record, wall_s: float) -> None:
+    def record(self, rec: Record, now_s: float) -> None:
         if self._csv is not None:
             self._csv.writerow(_ROW(rec))
-        if self.live and wall_s - self._last_status_wall_s >= STATUS_PERIOD_S:
-            self._last_status_wall_s = wall_s
-            self.stream.write("\r" + status_line(rec, self.rate.hz(wall_s)) + "\x1b[K")
+        if self.live and now_s - self._last_status_s >= STATUS_PERIOD_S:
+            self._last_status_s = now_s
+            self.stream.write("\r" + status_line(rec, self.rate.hz(now_s)) + "\x1b[K")
             self.stream.flush()
 
     def clear_line(self) -> None:

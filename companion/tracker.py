@@ -6,13 +6,14 @@
 - the gimbal (gimbal.GimbalPointer) and the step's report (report.StepReport).
 
 The asyncio shell (companion.app) delivers every event to ``handle`` (vehicle state,
-heartbeat, detections, its own bring-up and refused commands) and ``on_timer`` (wall clock),
+heartbeat, detections, its own bring-up and refused commands) and ``on_timer`` (its clock),
 and carries out the actions returned (setpoints, mode requests, STATUSTEXT, gimbal,
 telemetry). It does not know which backend runs.
 
 Times: the control step runs on vehicle time (LOCAL_POSITION_NED.time_boot_ms), at most
 setpoint_rate_hz, and stamps its setpoint with that time_boot_ms (the lockstep contract);
-link and state timeouts are wall clock.
+link and state timeouts run on the shell's clock (``now_s``: the wall clock on a real flight,
+the vehicle's time in a lockstep simulation; companion.clocks).
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ class Tracker:
         self.last_step_t_s: float | None = None
         self.next_step_t_s: float | None = None  # the rate grid's next slot, vehicle time
         self.last_setpoint: Setpoint | None = None
-        self.last_send_wall_s: float | None = None
+        self.last_send_s: float | None = None
 
     # ---- what the shell reads --------------------------------------------------------
 
@@ -104,15 +105,15 @@ class Tracker:
 
     # ---- events ----------------------------------------------------------------------
 
-    def handle(self, e: ev.Event, wall_s: float) -> list[Action]:
+    def handle(self, e: ev.Event, now_s: float) -> list[Action]:
         """Any event for the tracker; the others (STATUSTEXT, ACKs, readiness) are the shell's."""
         match e:
             case ev.LocalPosition():
-                return self.on_local_position(e, wall_s)
+                return self.on_local_position(e, now_s)
             case ev.Attitude():
                 return self.on_attitude(e)
             case ev.Heartbeat():
-                return self.on_heartbeat(e, wall_s)
+                return self.on_heartbeat(e, now_s)
             case ev.HomePosition():
                 return self.on_home(e)
             case ev.GimbalAttitude():
@@ -127,10 +128,10 @@ class Tracker:
                 return self.modes.on_command_failed(e)
         return []
 
-    def on_heartbeat(self, hb: ev.Heartbeat, wall_s: float) -> list[Action]:
+    def on_heartbeat(self, hb: ev.Heartbeat, now_s: float) -> list[Action]:
         """An autopilot HEARTBEAT (the backend filtered it by sysid/compid and decoded its mode)."""
         known = self.modes.autopilot is not None
-        out = self.modes.on_heartbeat(hb, wall_s, have_state=self.vehicle_t_s is not None)
+        out = self.modes.on_heartbeat(hb, now_s, have_state=self.vehicle_t_s is not None)
         if not known:
             self.control.for_autopilot(hb.mode.flavour)
         return out
@@ -157,7 +158,7 @@ class Tracker:
         """A mode request refused or unanswered after its retries."""
         return self.modes.on_command_failed(ev.CommandFailed(kind, reason))
 
-    def on_local_position(self, lp: ev.LocalPosition, wall_s: float) -> list[Action]:
+    def on_local_position(self, lp: ev.LocalPosition, now_s: float) -> list[Action]:
         """New vehicle state: the control step (at most setpoint_rate_hz of vehicle time)."""
         out: list[Action] = []
         if self.vehicle_t_s is not None and lp.t_s < self.vehicle_t_s - 1.0:
@@ -171,7 +172,7 @@ class Tracker:
         self.earlier_t_s = []
         self.vehicle_t_s = lp.t_s
         att = self.attitude
-        out += self.modes.on_state(wall_s, has_attitude=att is not None)
+        out += self.modes.on_state(now_s, has_attitude=att is not None)
         if att is None:
             return out  # no heading yet: the law cannot run
         pose = VehiclePose(lp.north_m, lp.east_m, lp.down_m, att.roll_rad, att.pitch_rad, att.yaw_rad)
@@ -180,7 +181,7 @@ class Tracker:
             return out
         dt_s = lp.t_s - self.last_step_t_s if self.last_step_t_s is not None else 0.0
         self.last_step_t_s = lp.t_s
-        return out + self._step(lp, pose, dt_s, wall_s)
+        return out + self._step(lp, pose, dt_s, now_s)
 
     def _reboot_confirmed(self, t_s: float) -> bool:
         """A state on an earlier timeline: a reboot once REBOOT_CONFIRM_STATES came in order."""
@@ -199,7 +200,7 @@ class Tracker:
         self.next_step_t_s = max(slot + self.period_s, t_s + 0.5 * self.period_s)
         return True
 
-    def _step(self, lp: ev.LocalPosition, pose: VehiclePose, dt_s: float, wall_s: float) -> list[Action]:
+    def _step(self, lp: ev.LocalPosition, pose: VehiclePose, dt_s: float, now_s: float) -> list[Action]:
         self.counters.control_steps += 1
         mm = self.modes
         est = self.est.estimate(lp.t_s + self.cfg.tracker.prediction_lead_s)
@@ -212,7 +213,7 @@ class Tracker:
         step, said = self.control.step(mode, est, mm.search(), lp, pose, dt_s, height_m)
         out += said
         out.append(step.setpoint)
-        self.last_setpoint, self.last_send_wall_s = step.setpoint, wall_s
+        self.last_setpoint, self.last_send_s = step.setpoint, now_s
         self.counters.setpoints += 1
         if mm.stream_start_t_s is None:
             mm.stream_start_t_s = lp.t_s
@@ -228,9 +229,9 @@ class Tracker:
             return []
         return self.gimbal.point(t_s, pose, step.look, height_m)
 
-    def on_timer(self, wall_s: float) -> list[Action]:
-        """Wall clock, at setpoint_rate_hz: link timeout, and the setpoint stream's watchdog."""
-        lost = self.modes.on_silence(wall_s)
+    def on_timer(self, now_s: float) -> list[Action]:
+        """The shell's clock, at setpoint_rate_hz: link timeout, and the setpoint stream's watchdog."""
+        lost = self.modes.on_silence(now_s)
         if lost:
             return lost
         if self.modes.standby or self.mode not in STREAMING or self.last_setpoint is None:
@@ -239,13 +240,13 @@ class Tracker:
         # (its 16/24 ms stamps at 0.981 of the wall clock) and jitter on the host; a watchdog at
         # one period slipped duplicates of the last setpoint between them.
         gap_s = WATCHDOG_GAP_PERIODS * self.period_s
-        if self.last_send_wall_s is not None and wall_s - self.last_send_wall_s < gap_s:
+        if self.last_send_s is not None and now_s - self.last_send_s < gap_s:
             return []
         sp = self.last_setpoint
-        heard_s = self.modes.last_state_wall_s
-        if heard_s is None or wall_s - heard_s > self.cfg.tracker.state_timeout_s:
+        heard_s = self.modes.last_state_s
+        if heard_s is None or now_s - heard_s > self.cfg.tracker.state_timeout_s:
             sp = replace(sp, vx=0.0, vy=0.0, vz=0.0, yaw_rate=0.0)  # state stopped: do not fly blind
-        self.last_setpoint, self.last_send_wall_s = sp, wall_s
+        self.last_setpoint, self.last_send_s = sp, now_s
         self.counters.watchdog_setpoints += 1
         return [sp]
 
@@ -258,7 +259,7 @@ class Tracker:
         return out + self.modes.release()
 
     def counter_values(self) -> dict[str, int]:
-        return self.counters.detection_values()
+        return self.counters.shutdown_values()
 
     def summary(self) -> str:
         return self.report.summary(self.mode.value)

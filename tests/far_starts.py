@@ -30,7 +30,6 @@ from functools import cache
 from companion.config import Config, load_config
 from companion.control import CameraView, law, limits, make_controller
 from companion.control.controller import Controller
-from companion.evaluation.runs import SOLVER_BUDGET_MAX_MS
 from companion.values import OwnMotion, TargetState
 from sim_bridge.autopilot import FLAVOURS, Autopilot, SetpointIn
 from sim_bridge.autopilot.base import mavlink
@@ -61,7 +60,7 @@ def law_config(autopilot: str) -> Config:
     return replace(
         cfg,
         vehicle=replace(cfg.vehicle, autopilot=autopilot),
-        predictive=replace(cfg.predictive, solver_budget_ms=SOLVER_BUDGET_MAX_MS),
+        predictive=replace(cfg.predictive, solver_budget_ms=0.0),  # no wall-clock guard: iterations decide
     )
 
 

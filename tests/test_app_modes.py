@@ -67,7 +67,7 @@ async def test_link_drop_goes_link_lost_and_never_re_engages() -> None:
         await plant.wait_until(lambda p: p.truth.t_s >= 24.0, timeout_s=60.0)  # link back at 23 s
         marks["setpoints"] = plant.setpoints_received
         marks["commands"] = plant.counters["in_COMMAND_LONG"]
-        marks["heartbeat_seen_s"] = app.tracker.modes.last_heartbeat_wall_s  # type: ignore[attr-defined]
+        marks["heartbeat_seen_s"] = app.tracker.modes.last_heartbeat_s  # type: ignore[attr-defined]
 
     flight = await fly(Flight(load_scenario(SCEN / "link-drop.toml"), cfg, "px4", speedup=5.0),
                        plant_hook=after_the_link_returns)  # fmt: skip
@@ -76,7 +76,7 @@ async def test_link_drop_goes_link_lost_and_never_re_engages() -> None:
     assert tr.transitions[-1][1] == "LINK_LOST"
     assert flight.plant.counters["dropped_link_down"] > 0
     # The link did come back (heartbeats again), yet no setpoint and no mode request followed.
-    heard_s = tr.modes.last_heartbeat_wall_s
+    heard_s = tr.modes.last_heartbeat_s
     assert heard_s is not None and heard_s > marks["heartbeat_seen_s"]
     assert flight.plant.setpoints_received == marks["setpoints"]
     assert flight.plant.counters["in_COMMAND_LONG"] == marks["commands"]

@@ -30,16 +30,10 @@ LOCKSTEP_WAIT_S = 2.0  # a lockstep that gave up waiting would depend on the mac
 
 
 def predictive_config() -> Config:
-    """default.toml with the predictive law; its solver budget and the link watchdog (both wall
-    clock) out of the way, as in configs/eval-mavlink.toml: in lockstep a slow step costs wall
-    time only, and a busy machine must not read as a lost link."""
-    cfg = load_config(ROOT / "configs" / "default.toml")
-    return replace(
-        cfg,
-        law_name="predictive",
-        predictive=replace(cfg.predictive, solver_budget_ms=1000.0),
-        tracker=replace(cfg.tracker, link_timeout_s=60.0),
-    )
+    """default.toml with the predictive law. The lockstep flight runs the app on the vehicle's
+    clock: a slow step costs wall time only, and neither the solver's wall-clock guard nor the
+    link watchdog sees a busy machine."""
+    return replace(load_config(ROOT / "configs" / "default.toml"), law_name="predictive")
 
 
 async def fly_predictive(scenario: Scenario, autopilot: str, tmp_path: Path) -> dict[str, Any]:
@@ -53,6 +47,25 @@ async def fly_predictive(scenario: Scenario, autopilot: str, tmp_path: Path) -> 
     assert flight.app.tracker.counters.law_fallbacks == 0
     assert_setpoints_finite_and_in_limits(tmp_path / "mavlink.tlog", cfg)
     return r
+
+
+async def test_a_lockstep_flight_repeats_to_the_digit_whatever_the_solvers_wall_clock_guard() -> None:
+    """On the vehicle's clock (lockstep) the solver's wall-clock guard is off and the iteration
+    budget decides: a guard of 1 ns, which on the wall clock stops every solve (test_predictive),
+    flies the default's flight to the last digit, with no solve stopped."""
+    reports = []
+    for solver_budget_ms in (5.0, 1e-6):
+        cfg = predictive_config()
+        cfg = replace(cfg, predictive=replace(cfg.predictive, solver_budget_ms=solver_budget_ms))
+        flight = await fly(
+            Flight(short_turn(24.0), cfg, "px4", lockstep=True, answer_timeout_s=LOCKSTEP_WAIT_S)
+        )
+        counters = flight.app.tracker.counters
+        assert (counters.law_solver_late, counters.law_fallbacks) == (0, 0)
+        assert flight.report["wall"]["lockstep_timeouts"] == 0
+        # but the host's speed: the wall time and the app's 1 Hz HEARTBEATs (wall clock) on the link
+        reports.append({k: v for k, v in flight.report.items() if k not in ("wall", "link")})
+    assert reports[0] == reports[1]
 
 
 def goal_misses(r: dict[str, Any], R: float = 10.0, R_max: float = 5.0) -> list[str]:

@@ -88,9 +88,9 @@ def test_every_law_refuses_non_finite_input(name: str) -> None:
 
 @pytest.mark.parametrize("name", NAMES)
 def test_reset_returns_a_law_to_its_just_built_behaviour(name: str) -> None:
-    # The predictive law's solver budget is wall-clock time (OSQP's time_limit): out of the way
-    # here, or a loaded machine makes one of the two fall back where the other did not.
-    unhurried = PredictiveParams(solver_budget_ms=1000.0)
+    # No wall-clock guard on the predictive law's solver (OSQP's time_limit), or a loaded
+    # machine makes one of the two fall back where the other did not.
+    unhurried = PredictiveParams(solver_budget_ms=0.0)
     used, fresh = (make_controller(name, law.LawParams(), predictive=unhurried) for _ in range(2))
     for k in range(50):
         used.step(OwnMotion(0.1 * k, 0.0, 0.0, 2.0, 0.0), TargetState(12.0 + k, 3.0, 0.4, 6.0, 0.3), DT)

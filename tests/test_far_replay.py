@@ -31,8 +31,8 @@ def test_the_recorded_fly_away_closes_on_the_car_now() -> None:
     cfg = load_config(ROOT / "configs" / "ardupilot-sitl.toml")
     cam = cfg.camera
     view = CameraView(math.radians(cam.tilt_deg), math.radians(cam.vfov_deg), cfg.vehicle.altitude_m)
-    # the solver's wall-clock budget out of the way: a loaded test machine must not decide the plan
-    predictive = replace(cfg.predictive, solver_budget_ms=1000.0)
+    # no wall-clock guard on the solver: a loaded test machine must not decide the plan
+    predictive = replace(cfg.predictive, solver_budget_ms=0.0)
     ctl = make_controller("predictive", cfg.law, cfg.limits, "ardupilot", predictive, view)
     rows = [r for r in csv.DictReader(RECORDING.open()) if r["mode"] == "TRACK"]
     band_out_m = cfg.law.R + cfg.law.R_max

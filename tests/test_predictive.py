@@ -15,6 +15,7 @@ from companion.control import law, limits
 from companion.control.controller import PaperController
 from companion.control.inner_loop import inner_loop_for
 from companion.control.predictive import FAR_ENTER_S, CameraView, PredictiveController, PredictiveParams
+from companion.control.tracking_qp import SOLVER_LATE
 from companion.values import OwnMotion, TargetState
 
 DT_S = 0.02
@@ -31,9 +32,9 @@ VIEW = CameraView(math.radians(45.0), math.radians(50.0), 10.0)
 
 
 def controller(autopilot: str, **pp: float) -> PredictiveController:
-    """The law with its solver budget (wall clock) out of the way: a busy test machine must not
-    turn a plan into a fall-back; the budget's own test sets it."""
-    pp.setdefault("solver_budget_ms", 1000.0)
+    """The law with no wall-clock guard (the iterations decide): a busy test machine must not
+    turn a plan into a fall-back; the guard's own test sets it."""
+    pp.setdefault("solver_budget_ms", 0.0)
     return PredictiveController(LAW, LIMITS, PredictiveParams(**pp), autopilot, VIEW)
 
 
@@ -112,14 +113,15 @@ def test_stopped_car_is_held_at_R_nose_on(autopilot: str) -> None:
 
 
 def test_solver_giving_up_gives_the_papers_command_and_says_why() -> None:
-    """A solve that cannot finish in its budget (OSQP's time limit) is the paper's law's command."""
+    """A solve the wall-clock guard stops (OSQP's time limit) is the paper's law's command."""
     ctl = controller("px4", solver_budget_ms=1e-6, max_iter=10000)
     paper = PaperController(LAW, LIMITS)
     own = OwnMotion(0.0, 0.0, 0.3, 2.0, 1.0)
     car = TargetState(12.0, 3.0, 0.2, 6.0, 0.3)
     out = ctl.step(own, car, DT_S)
     ref = paper.step(own, car, DT_S)
-    assert out.fallback.startswith("solver late")
+    assert out.fallback.startswith(SOLVER_LATE)
+    assert out.diagnostics["solver_late"] == 1.0  # for the tracker to count apart
     assert (out.vx, out.vy, out.yaw_rate) == (ref.vx, ref.vy, ref.yaw_rate)
     assert ctl.plan is None
 

@@ -129,6 +129,16 @@ def test_silence_past_the_link_timeout_is_link_lost_for_good() -> None:
     assert mm.mode == Mode.LINK_LOST and not mm.engaged
 
 
+def test_a_state_after_a_silence_past_the_link_timeout_is_link_lost_without_a_timer() -> None:
+    """On the vehicle's clock no timer fires while the autopilot is silent: the state that ends
+    the silence is the first to show it."""
+    mm = streaming(autopilot="px4")
+    mm.on_heartbeat(ev.Heartbeat(OFFBOARD), 1.0, have_state=True)
+    assert mm.on_state(1.0 + CFG.tracker.link_timeout_s, has_attitude=True) == []
+    mm.on_state(1.1 + 2 * CFG.tracker.link_timeout_s, has_attitude=True)
+    assert mm.mode == Mode.LINK_LOST and not mm.engaged and not mm.streams()
+
+
 # ---- the control step ------------------------------------------------------------------
 
 
@@ -166,6 +176,23 @@ def test_the_control_step_counts_a_law_that_refuses_its_input_and_flies_zero() -
     step, _ = cs.step(Mode.TRACK, bad, None, state(1.0), POSE, 0.02, height_m=10.0)
     assert counters.law_errors == 1
     assert (step.setpoint.vx, step.setpoint.vy, step.setpoint.yaw_rate) == (0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize(("clock", "late"), [("wall", 1), ("vehicle", 0)])
+def test_the_solver_guard_is_counted_on_the_wall_clock_and_off_on_the_vehicles(clock: str, late: int) -> None:
+    """A solve OSQP's wall-clock guard stops (1 ns: every one) is a fall-back counted apart as
+    law_solver_late; on the vehicle's clock the guard is off and the iterations decide."""
+    cfg = replace(
+        CFG,
+        law_name="predictive",
+        predictive=replace(CFG.predictive, solver_budget_ms=1e-6, max_iter=10000),
+        tracker=replace(CFG.tracker, clock=clock),
+    )
+    counters = TrackerCounters()
+    cs = ControlStep(cfg, "px4", counters)
+    cs.step(Mode.TRACK, estimate(1.0, 1.0, north=12.0), None, state(1.0), POSE, 0.02, height_m=10.0)
+    assert (counters.law_solver_late, counters.law_fallbacks) == (late, late)
+    assert counters.shutdown_values()["law_solver_late"] == late
 
 
 # ---- the report and the gimbal ---------------------------------------------------------

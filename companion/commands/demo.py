@@ -10,8 +10,9 @@ on its ideal kinematics; on the calibrated autopilot models the paper's law can 
 (docs/plant.md), and `companion paper` checks them on the paper's own vehicle.
 
 By default the plant runs in lockstep with the tracker (each 20 ms step waits for the setpoint
-that answers its state), so a run is deterministic and takes seconds; --speedup N runs the
-plant on the wall clock instead. Ports: the SITL defaults (app 14540, plant 14580) when free,
+that answers its state, up to LOCKSTEP_GUARD_S of wall time) and the app runs on the vehicle's
+clock, so a run is deterministic, on a loaded machine too, and takes seconds; --speedup N runs
+the plant and the app on the wall clock instead. Ports: the SITL defaults (app 14540, plant 14580) when free,
 else any free port; --port and --plant-port choose. The flight is companion.evaluation.flight's,
 the bounds companion.evaluation.bounds'.
 """
@@ -32,7 +33,7 @@ from companion.commands.run import add_common, setup_logging
 from companion.config import load_config
 from companion.errors import UsageError
 from companion.evaluation.bounds import PAPER_CONFIG, paper_bounds, violations
-from companion.evaluation.flight import Flight, fly
+from companion.evaluation.flight import LOCKSTEP_GUARD_S, Flight, fly
 from sim_bridge.scenario import find_scenario, load_scenario
 
 log = logging.getLogger("companion")
@@ -73,6 +74,7 @@ def _demo_flight(args: argparse.Namespace, out: Path) -> Flight:
         args.autopilot,
         lockstep=speedup is None,
         speedup=speedup or 1.0,
+        answer_timeout_s=LOCKSTEP_GUARD_S,
         backend=args.backend,
         live=None,
         log_dir=out,
@@ -104,6 +106,9 @@ def run(args: argparse.Namespace) -> int:
         b = paper_bounds(cfg)
         log.info("paper bounds hold: d in [%g, %g] m, |e2| <= %.3f rad, target in view",
                  b.d_min_m, b.d_max_m, b.e2_max_rad)  # fmt: skip
+    timeouts = report["wall"]["lockstep_timeouts"]
+    if timeouts:
+        log.warning("lockstep: %d steps went on without the app's answer: not reproducible", timeouts)
     if report["lost_events"] > 0:
         log.error("the target was lost %d time(s)", report["lost_events"])
     return 1 if report["lost_events"] > 0 or (bad and args.strict) else 0

@@ -13,10 +13,12 @@ What this module adds around the QP:
   shaped target velocity), carried forward through the model from the setpoints sent, with
   the measured velocity in place of the modelled one; the yaw rate likewise;
 - the reference the QP is linearised about: the last plan shifted by the time since;
-- the fall-back: a failed, late (over ``solver_budget_ms``: OSQP's own time_limit, this module
-  reads no clock) or non-finite solve gives the paper's law for that step
+- the fall-back: a failed, late or non-finite solve gives the paper's law for that step
   (ControlOutput.fallback says why; the tracker counts it, says so once in a STATUSTEXT and
-  sends the count as NAMED_VALUE_FLOAT "fallbacks"). The limits layer still follows, as for
+  sends the count as NAMED_VALUE_FLOAT "fallbacks"). Late is a guard only: the iteration
+  budget (max_iter) decides the plan; ``solver_budget_ms`` is OSQP's own wall-clock time_limit
+  (this module reads no clock), off at 0, and a solve it stopped is marked
+  (diagnostics["solver_late"]) for the tracker to count apart. The limits layer still follows, as for
   every law;
 - far from the band: beyond FAR_ENTER_S of full speed outside [R, R + R_max] the paper's law
   flies (it closes at full speed), until the vehicle is back within FAR_EXIT_S. The QP is
@@ -29,7 +31,9 @@ What this module adds around the QP:
   flown: the paper's law for that step.
 
 Deterministic: the same inputs in the same order give the same setpoints (OSQP's iteration
-budget and fixed rho adaptation interval decide its result, not the clock).
+budget and fixed rho adaptation interval decide its result, not the clock), unless the
+wall-clock guard stops a solve; a lockstep simulation turns the guard off
+(``tracker.clock = "vehicle"``).
 """
 
 from __future__ import annotations
@@ -44,7 +48,15 @@ from companion.control import law, limits
 from companion.control.car_prediction import predict_car
 from companion.control.controller import ControlOutput, PaperController, check_finite, line_of_sight
 from companion.control.inner_loop import InnerLoop, inner_loop_for
-from companion.control.tracking_qp import INPUTS, CameraView, Plan, PredictiveParams, Reference, TrackingQp
+from companion.control.tracking_qp import (
+    INPUTS,
+    SOLVER_LATE,
+    CameraView,
+    Plan,
+    PredictiveParams,
+    Reference,
+    TrackingQp,
+)
 from companion.values import OwnMotion, TargetState
 
 __all__ = ["CameraView", "PredictiveController", "PredictiveParams"]
@@ -254,7 +266,10 @@ class PredictiveController:
         u_last = self._u_last
         result = self.qp.solve(x0, car, ref, u_last, self._r_last, dt_s, own.yaw)
         if isinstance(result, str):
-            return self._fall_back(own, tgt, dt_s, result)
+            out = self._fall_back(own, tgt, dt_s, result)
+            if result.startswith(SOLVER_LATE):
+                return replace(out, diagnostics={**out.diagnostics, "solver_late": 1.0})
+            return out
         if self._opens_distance(own, tgt, result, u_last):
             return self._fall_back(own, tgt, dt_s, f"plan opens the distance (d {d_now:.0f} m)")
         self.plan, self._plan_origin = result, (own.north, own.east, own.yaw)

@@ -52,7 +52,15 @@ from companion.control.car_prediction import CarPrediction
 from companion.control.inner_loop import PSC_JERK_XY_DEFAULT_M_S3, InnerLoop
 from companion.values import GRAVITY_M_S2
 
-__all__ = ["POLYGON_SIDES", "CameraView", "Plan", "PredictiveParams", "Reference", "TrackingQp"]
+__all__ = [
+    "POLYGON_SIDES",
+    "SOLVER_LATE",
+    "CameraView",
+    "Plan",
+    "PredictiveParams",
+    "Reference",
+    "TrackingQp",
+]
 
 POLYGON_SIDES = 8  # vector limits as inscribed octagons: at least cos(22.5 deg) = 92.4 % of a limit
 E2_HUBER_RAD = 0.1
@@ -73,6 +81,8 @@ VIEW_MARGIN_RAD = math.radians(6.0)  # keep the car this far inside the frame's 
 VIEW_UNCAPPED_S = 0.5
 _RHO = 0.1
 _PROX = 0.01
+OSQP_NO_TIME_LIMIT_S = 1e10  # OSQP's own default: no guard (it rejects 0)
+SOLVER_LATE = "solver late"  # the fall-back reason of a solve the wall-clock guard stopped
 _MIN_LOS_M = 0.1  # below this the line of sight has no direction to linearise along
 
 _WEIGHT = (1e-6, 1e6)  # the cost weights' range, per second of plan
@@ -146,9 +156,11 @@ class PredictiveParams:
     )  # fmt: skip
     max_iter: int = integer(100, 1, 10000, "OSQP iterations per step: the budget that decides the plan")
     solver_budget_ms: float = number(
-        5.0, "ms", 0.1, 1000.0,
-        "OSQP's time limit per step: a later solve falls back to the paper's law for that step "
-        "(counted as NAMED_VALUE_FLOAT `fallbacks`, one STATUSTEXT)",
+        5.0, "ms", 0.0, 1000.0,
+        "a guard on the wall clock, not the budget (`max_iter` decides the plan): a solve that runs "
+        "this long is stopped and the paper's law flies that step (counted as `law_solver_late` and "
+        "NAMED_VALUE_FLOAT `fallbacks`, one STATUSTEXT); 0: no guard (`tracker.clock = \"vehicle\"` "
+        "sets it)",
     )  # fmt: skip
 
     def __post_init__(self) -> None:
@@ -169,13 +181,14 @@ class PredictiveParams:
             "view_accel_room_m_s2",
             "view_band_floor_m",
             "psc_jerk_xy_m_s3",
-            "solver_budget_ms",
         ):
             value = getattr(self, name)
             if math.isnan(value) or value <= 0.0 or (math.isinf(value) and name != "turn_decay_s"):
                 raise ValueError(f"PredictiveParams.{name} must be finite and > 0, got {value!r}")
-        if not (math.isfinite(self.band_target_m) and self.band_target_m >= 0.0):
-            raise ValueError(f"PredictiveParams.band_target_m must be finite and >= 0: {self.band_target_m}")
+        for name in ("band_target_m", "solver_budget_ms"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"PredictiveParams.{name} must be finite and >= 0, got {value!r}")
         if self.nodes < 2 or self.max_iter < 1:
             raise ValueError(
                 f"PredictiveParams: nodes >= 2 and max_iter >= 1, got {self.nodes}, {self.max_iter}"
@@ -638,7 +651,7 @@ class TrackingQp:
             self._hi0,
             verbose=False,
             max_iter=pp.max_iter,
-            time_limit=pp.solver_budget_ms / 1000.0,
+            time_limit=pp.solver_budget_ms / 1000.0 if pp.solver_budget_ms > 0.0 else OSQP_NO_TIME_LIMIT_S,
             eps_abs=1e-3,
             eps_rel=1e-3,
             polishing=False,
@@ -843,7 +856,7 @@ class TrackingQp:
         """The plan from OSQP's result (a change from z_ref), or why there is none."""
         status = res.info.status_val
         if status == osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED:
-            return f"solver late (over {self.pp.solver_budget_ms:g} ms)"
+            return f"{SOLVER_LATE} (over {self.pp.solver_budget_ms:g} ms)"
         if status not in _ACCEPTED:
             return f"solver failed ({res.info.status})"
         if res.x is None or not np.all(np.isfinite(res.x)):

@@ -5,9 +5,10 @@ plant and the app run and are wired); `fly` flies it and gives back a `FlightRes
 plant's ground-truth report, the app and the plant as they ended. `companion demo`, the
 evaluation harness's ``--plant mavlink`` and the tests that need a whole flight all fly one.
 
-In lockstep each 20 ms plant step waits for the setpoint that answers its state, so a flight
-with a deterministic app is deterministic and takes seconds; otherwise the plant runs at
-``speedup`` times the wall clock.
+In lockstep each 20 ms plant step waits for the setpoint that answers its state, and the app
+runs on the vehicle's clock (``tracker.clock = "vehicle"``: its timeouts, watchdog, command
+waits and the predictive law's solver), so a flight is deterministic, loaded host or not, and
+takes seconds; otherwise the plant runs at ``speedup`` times the wall clock, and so does the app.
 """
 
 from __future__ import annotations
@@ -28,6 +29,9 @@ from sim_bridge.scenario import Scenario
 
 SIM_POINTING_NOISE_DEG = 0.05  # the plant's angles are exact; keep the covariance well-conditioned
 TRACE_NAME = "trace.csv"  # the plant's ground-truth trace in a flight's log_dir (`companion plot` reads it)
+# A lockstep plant's wait for each answer (wall s) where the flight must repeat exactly: a guard
+# against an app that died, not a pace; a step it ends is counted (report: wall.lockstep_timeouts).
+LOCKSTEP_GUARD_S = 2.0
 
 PlantHook = Callable[[Plant, App], Awaitable[None]]
 
@@ -127,12 +131,13 @@ async def fly(flight: Flight, plant_hook: PlantHook | None = None) -> FlightResu
 
 def _make_app(flight: Flight, app_port: int) -> App:
     """The app as `companion run` assembles it, on udpin app_port, with the flight's flavour
-    and the scenario's calibrated camera."""
+    and the scenario's calibrated camera; in lockstep on the vehicle's clock."""
     cfg = flight.config
     cfg = replace(
         cfg,
         vehicle=replace(cfg.vehicle, connect=f"udpin://127.0.0.1:{app_port}", autopilot=flight.autopilot),
         camera=calibrated_camera(cfg.camera, flight.scenario),
+        tracker=replace(cfg.tracker, clock="vehicle") if flight.lockstep else cfg.tracker,
     )
     f = flight
     return make_app(cfg, f.backend, f.detections, f.engage, f.log_dir, f.bringup, f.live)

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from companion.config import Config, load_config
-from companion.evaluation.flight import Flight, calibrated_camera
+from companion.evaluation.flight import LOCKSTEP_GUARD_S, Flight, calibrated_camera
 from companion.evaluation.flight import fly as fly_app
 from companion.evaluation.model_plant import ModelPlant
 from companion.evaluation.sources import make_source
@@ -27,9 +27,6 @@ from sim_bridge.scenario import Scenario, load_scenario
 PLANTS = ("models", "mavlink")
 AUTOPILOTS = ("px4", "ardupilot")
 SEARCH_ON_S = 20.0  # how long a spec with search searches where the configuration has search_s = 0
-MAVLINK_ANSWER_TIMEOUT_S = 2.0  # lockstep: a loaded machine slows the run, it does not change it
-WALL_TIMEOUT_MAX_S = (60.0, 10.0)  # tracker.link_timeout_s, state_timeout_s: their largest values
-SOLVER_BUDGET_MAX_MS = 1000.0  # predictive.solver_budget_ms: its largest value
 TRUTH_DT_S = 0.02  # the car's track is sampled at the plant's step for its peaks
 
 
@@ -130,12 +127,11 @@ def scenario_for(spec: RunSpec) -> Scenario:
 def run_config(spec: RunSpec, sc: Scenario) -> Config:
     """The app's configuration for a run, the same on both plants (the harness's docstring).
 
-    The two wall-clock failsafes (no HEARTBEAT, no state) are at their widest: in lockstep the
-    wall clock is the host's speed, not the flight's, and a loaded host must not fire them (on
-    the models the tracker's clock is plant time and they cannot fire in a run anyway). So is
-    the predictive law's solver budget (OSQP's own wall-clock time limit): a loaded host would
-    otherwise decide which steps fall back, and the per-step cost is bench_predictive's to show.
-    Without search (spec.search false) the tracker's search_s is 0: COAST goes straight to HOLD;
+    The app runs on the vehicle's clock (tracker.clock = "vehicle"): in lockstep the wall clock
+    is the host's speed, not the flight's, and a loaded host must decide neither a failsafe nor
+    which of the predictive law's solves its wall-clock guard stops (off on that clock; the
+    per-step cost is bench_predictive's to show). On the models the tracker's clock is plant
+    time anyway. Without search (spec.search false) the tracker's search_s is 0: COAST goes straight to HOLD;
     with it, the configured search_s or, where that is 0, SEARCH_ON_S."""
     cfg = load_config(spec.config or None)
     airframe = sc.vehicle.limits
@@ -148,11 +144,9 @@ def run_config(spec: RunSpec, sc: Scenario) -> Config:
         camera=calibrated_camera(cfg.camera, sc),
         tracker=replace(
             cfg.tracker,
-            link_timeout_s=WALL_TIMEOUT_MAX_S[0],
-            state_timeout_s=WALL_TIMEOUT_MAX_S[1],
+            clock="vehicle",
             search_s=(cfg.tracker.search_s or SEARCH_ON_S) if spec.search else 0.0,
         ),
-        predictive=replace(cfg.predictive, solver_budget_ms=SOLVER_BUDGET_MAX_MS),
     )
 
 
@@ -182,7 +176,7 @@ def fly_mavlink(spec: RunSpec, sc: Scenario, cfg: Config) -> dict[str, Any]:
     """The run flown by the app over MAVLink against the lockstep Plant; the plant's report."""
     if spec.source != "estimator":
         raise ValueError("--plant mavlink flies the app, whose target source is its estimator")
-    flight = Flight(sc, cfg, spec.autopilot, lockstep=True, answer_timeout_s=MAVLINK_ANSWER_TIMEOUT_S)
+    flight = Flight(sc, cfg, spec.autopilot, lockstep=True, answer_timeout_s=LOCKSTEP_GUARD_S)
     report = asyncio.run(fly_app(flight)).report
     timeouts = report["wall"]["lockstep_timeouts"]
     if timeouts:  # the plant stepped without the app's answer: this run is not reproducible

@@ -1,8 +1,9 @@
 """The one small interface both backends (pymavlink, mavsdk) offer the asyncio shell, and the
 receive side they share.
 
-A backend connects, delivers validated events (companion.events) with the wall time they
-arrived, and carries out the tracker's actions. The tracker never sees which one.
+A backend connects, delivers validated events (companion.events) with the time they arrived
+on the app's clock (companion.clocks), and carries out the tracker's actions. The tracker
+never sees which one.
 
 Both receive through `LinkBackend`: the vehicle link is our own MavlinkLink (the mavsdk
 backend feeds MAVSDK from it through a raw:// connection), so one rule decides who is heard:
@@ -29,7 +30,6 @@ import contextlib
 import logging
 import math
 import socket
-import time
 from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
@@ -37,6 +37,7 @@ from typing import Any, Protocol
 
 from companion import events as ev
 from companion.actions import GimbalPoint, NamedValues, Setpoint
+from companion.clocks import Clock, WallClock
 from companion.config import Config, parse_peer
 from companion.errors import UsageError
 from companion.events import Event
@@ -49,7 +50,7 @@ from companion.mavlink.url import parse_url
 
 log = logging.getLogger("companion")
 
-OnEvent = Callable[[Event, float], None]  # event, wall time s (time.monotonic)
+OnEvent = Callable[[Event, float], None]  # event, its arrival on the app's clock (s)
 MAX_STRANGERS_LOGGED = 16  # then one line says the rest are counted only
 
 
@@ -138,9 +139,15 @@ class LinkBackend:
     name = "link"
 
     def __init__(
-        self, cfg: Config, connect: str, detections_url: str | None = None, log_dir: Path | None = None
+        self,
+        cfg: Config,
+        connect: str,
+        detections_url: str | None = None,
+        log_dir: Path | None = None,
+        clock: Clock | None = None,
     ) -> None:
         self.cfg = cfg
+        self.clock = clock or WallClock()
         vc = cfg.vehicle
         self.tlog = TlogWriter(log_dir / "mavlink.tlog") if log_dir is not None else None
         own = (vc.own_sysid, vc.own_compid)
@@ -204,7 +211,7 @@ class LinkBackend:
         ids are easy to spoof, so a HEARTBEAT from elsewhere must not divert the setpoints.
         Only after link_timeout_s without a HEARTBEAT from it may another address take over
         (the autopilot restarted on a new port)."""
-        now = time.monotonic()
+        now = self.clock.now_s()
         if addr != self.vehicle.peer:
             if not heartbeat or now - self._peer_heartbeat_s <= self.cfg.tracker.link_timeout_s:
                 return False
@@ -265,7 +272,7 @@ class LinkBackend:
         self._deliver(msg)
 
     def _on_lost(self, text: str) -> None:
-        self.on_event(ev.LinkClosed(text), time.monotonic())
+        self.on_event(ev.LinkClosed(text), self.clock.now_s())
 
     def _deliver(self, msg: Any) -> None:
         e = self.decoder.decode(msg)
@@ -277,7 +284,9 @@ class LinkBackend:
                 q.put_nowait(e.result)
         elif isinstance(e, ev.StatusText):
             self.last_statustext = e.text
-        self.on_event(e, time.monotonic())
+        elif isinstance(e, ev.LocalPosition):
+            self.clock.saw_vehicle_time(e.t_s)  # before its event: the state arrives at its own time
+        self.on_event(e, self.clock.now_s())
 
     def counters(self) -> dict[str, int]:
         out = {f"vehicle_{k}": v for k, v in self.vehicle.counters.items()}

@@ -36,6 +36,7 @@ from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 from mavsdk.plugins.offboard import Offboard, VelocityBodyYawspeed
 
 from companion.actions import GimbalPoint, NamedValues, Setpoint
+from companion.clocks import Clock
 from companion.config import Config
 from companion.mavlink.backend import LinkBackend, OnEvent
 from companion.mavlink.flavours import MAV_CMD_DO_SET_MODE, Flavour
@@ -49,9 +50,14 @@ class MavsdkBackend(LinkBackend):
     name = "mavsdk"
 
     def __init__(
-        self, cfg: Config, connect: str, detections_url: str | None = None, log_dir: Path | None = None
+        self,
+        cfg: Config,
+        connect: str,
+        detections_url: str | None = None,
+        log_dir: Path | None = None,
+        clock: Clock | None = None,
     ) -> None:
-        super().__init__(cfg, connect, detections_url, log_dir)
+        super().__init__(cfg, connect, detections_url, log_dir, clock)
         self.counts = {"setpoints": 0, "send_errors": 0}
         self._ms: Mavsdk | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -173,7 +179,7 @@ class MavsdkBackend(LinkBackend):
                 ok, reason = await self._command_long(MAV_CMD_DO_SET_MODE, mode.params)
             if ok or attempt == tc.command_retries:
                 break
-            await asyncio.sleep(tc.command_timeout_s)  # back off before the retry
+            await self.clock.sleep(tc.command_timeout_s)  # back off before the retry
         return ok, reason
 
     async def arm(self) -> tuple[bool, str]:

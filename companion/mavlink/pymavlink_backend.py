@@ -11,6 +11,7 @@ import math
 from pathlib import Path
 
 from companion.actions import GimbalPoint, NamedValues, Setpoint
+from companion.clocks import Clock
 from companion.config import Config
 from companion.mavlink.backend import LinkBackend, OnEvent
 from companion.mavlink.flavours import MAV_CMD_DO_SET_MODE, Flavour
@@ -54,8 +55,9 @@ class PymavlinkBackend(LinkBackend):
         connect: str,
         detections_url: str | None = None,
         log_dir: Path | None = None,
+        clock: Clock | None = None,
     ) -> None:
-        super().__init__(cfg, connect, detections_url, log_dir)
+        super().__init__(cfg, connect, detections_url, log_dir, clock)
         self._streams_requested = False
         self.gimbal_compid = cfg.vehicle.compid  # the gimbal manager: the autopilot, unless it says
 
@@ -77,7 +79,9 @@ class PymavlinkBackend(LinkBackend):
             self.vehicle.send(msg)
             if self.det_link is not None:
                 self.det_link.send(msg)
-            await asyncio.sleep(1.0)  # the 1 Hz HEARTBEAT period itself, not a wait for state
+            # The 1 Hz HEARTBEAT period itself, on the wall clock on every clock: nothing the
+            # autopilot does depends on when it arrives, and it must go out while no state comes.
+            await asyncio.sleep(1.0)
 
     async def _request_streams(self) -> None:
         for msg_id, rate_hz in stream_intervals(self.cfg).items():
@@ -109,7 +113,7 @@ class PymavlinkBackend(LinkBackend):
                 )
                 try:
                     while True:
-                        result = await asyncio.wait_for(q.get(), timeout_s)
+                        result = await self.clock.wait_for(q.get(), timeout_s)
                         if result != 5:  # IN_PROGRESS: the final ACK follows
                             break
                 except TimeoutError:
@@ -122,7 +126,7 @@ class PymavlinkBackend(LinkBackend):
                     reason += f" ({self.last_statustext})"
                 if result in (3,) or attempt == retries:  # UNSUPPORTED will not change with a retry
                     break
-                await asyncio.sleep(timeout_s)  # back off before the retry: the autopilot is busy
+                await self.clock.sleep(timeout_s)  # back off before the retry: the autopilot is busy
         finally:
             self._acks.pop(command, None)
         return False, reason

@@ -50,12 +50,16 @@ class ControlStep:
 
     def _controller(self, autopilot: str | None) -> Controller:
         """The configured law, for the autopilot as far as it is known (and the fixed camera's
-        view, which the predictive law keeps the car in)."""
+        view, which the predictive law keeps the car in). On the vehicle's clock the predictive
+        law's wall-clock guard is off: a loaded host must not decide which steps fall back."""
         cfg, cam = self.cfg, self.cfg.camera
         view = None
         if cfg.tracker.gimbal == "fixed":
             view = CameraView(math.radians(cam.tilt_deg), math.radians(cam.vfov_deg), cfg.vehicle.altitude_m)
-        return make_controller(cfg.law_name, cfg.law, cfg.limits, autopilot, cfg.predictive, view)
+        predictive = cfg.predictive
+        if cfg.tracker.clock == "vehicle":  # lockstep: no wall-clock guard, the iterations decide
+            predictive = replace(predictive, solver_budget_ms=0.0)
+        return make_controller(cfg.law_name, cfg.law, cfg.limits, autopilot, predictive, view)
 
     def for_autopilot(self, autopilot: str) -> None:
         """The autopilot is known: the predictive law models its loop."""
@@ -132,6 +136,7 @@ class ControlStep:
             self.law_can_fall_back = True
             if ctl.fallback:
                 self.counters.law_fallbacks += 1
+                self.counters.law_solver_late += int(ctl.diagnostics.get("solver_late", 0.0))
                 if self.counters.law_fallbacks == 1:
                     out.append(Notice(f"{self.controller.name}: {ctl.fallback}; paper's law for that step "
                                       "(counted as NAMED_VALUE_FLOAT fallbacks)", 4))  # fmt: skip

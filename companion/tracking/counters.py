@@ -16,16 +16,20 @@ class TrackerCounters:
     detections_too_fast: int = 0  # faster than any target, relative to the track (plausibility.TOO_FAST)
     law_errors: int = 0
     law_fallbacks: int = 0  # steps the law flew its fall-back (the predictive law's solver failed)
+    law_solver_late: int = 0  # of those, the solves the wall-clock guard stopped (solver_budget_ms)
     stale_states: int = 0
     estimator: dict[str, int] = field(default_factory=dict)
 
-    def detection_values(self) -> dict[str, int]:
-        """The detection counters for the shutdown "counters:" line: what reached the tracker,
-        what was dropped and why, and what the estimator did with the rest."""
+    def shutdown_values(self) -> dict[str, int]:
+        """The counters for the shutdown "counters:" line: the detections (what reached the
+        tracker, what was dropped and why, what the estimator did with the rest) and the law's
+        fall-backs, those the wall-clock guard caused apart."""
         out = {
             "detections": self.detections,
             "detections_dropped": self.detections_dropped,
             "detections_out_of_range": self.detections_out_of_range,
             "detections_too_fast": self.detections_too_fast,
+            "law_fallbacks": self.law_fallbacks,
+            "law_solver_late": self.law_solver_late,
         }
         return out | {f"estimator_{k}": v for k, v in sorted(self.estimator.items())}

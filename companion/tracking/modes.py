@@ -1,13 +1,13 @@
 """The tracker's mode machine: which mode it is in and whether it has the vehicle. Pure.
 
 Driven only by events: the autopilot's mode (HEARTBEAT), the vehicle's state arriving, the
-target's estimate on each control step, the link's silence (wall clock), and the shell's own
-happenings (bring-up started and done, a mode request refused). It returns notices and mode
-requests; it never flies (companion.tracking.control_step does).
+target's estimate on each control step, the link's silence (on the shell's clock), and the
+shell's own happenings (bring-up started and done, a mode request refused). It returns notices
+and mode requests; it never flies (companion.tracking.control_step does).
 
     WAIT_VEHICLE -> WAIT_TARGET -> TRACK <-> COAST -> SEARCH -> HOLD -> TRACK (reacquired)
     any -> PILOT      the autopilot left OFFBOARD/GUIDED for a mode we did not ask for
-    any -> LINK_LOST  nothing from the autopilot for link_timeout_s (wall clock): for good
+    any -> LINK_LOST  nothing from the autopilot for link_timeout_s (the shell's clock): for good
 """
 
 from __future__ import annotations
@@ -58,8 +58,8 @@ class ModeMachine:
         self.standby = False  # bring-up in progress: no setpoints, no engagement
         self.requested: str | None = None  # the mode we last asked for ("offboard"/"hold")
         self.offboard_refused = False
-        self.last_heartbeat_wall_s: float | None = None
-        self.last_state_wall_s: float | None = None
+        self.last_heartbeat_s: float | None = None
+        self.last_state_s: float | None = None
         self.stream_start_t_s: float | None = None  # vehicle time the first setpoint went out
         self.last_seen: Estimate | None = None  # the last estimate while tracked: SEARCH starts there
         self.search_start_t_s: float | None = None  # vehicle time SEARCH began (None: not searching)
@@ -76,7 +76,7 @@ class ModeMachine:
 
     # ---- the autopilot ---------------------------------------------------------------
 
-    def on_heartbeat(self, hb: ev.Heartbeat, wall_s: float, have_state: bool) -> list[Action]:
+    def on_heartbeat(self, hb: ev.Heartbeat, now_s: float, have_state: bool) -> list[Action]:
         """The autopilot's mode: engaged when it is OFFBOARD/GUIDED with us, PILOT when the
         pilot took it elsewhere."""
         out: list[Action] = []
@@ -84,7 +84,7 @@ class ModeMachine:
         if self.autopilot is None:
             self.autopilot = AUTOPILOTS[vm.flavour]
             out.append(Notice(f"autopilot is {vm.flavour}"))
-        self.last_heartbeat_wall_s = wall_s
+        self.last_heartbeat_s = now_s
         if self.mode == Mode.LINK_LOST:
             return out  # the link is back, but we do not re-engage by ourselves
         changed = self.vehicle_mode is None or vm.name != self.vehicle_mode.name
@@ -113,10 +113,15 @@ class ModeMachine:
             out += self.to(Mode.WAIT_TARGET, "vehicle state and heartbeat received")
         return out
 
-    def on_state(self, wall_s: float, has_attitude: bool) -> list[Action]:
-        """A vehicle state arrived; with its attitude known the law can run."""
-        self.last_state_wall_s = wall_s
-        if has_attitude and self.mode == Mode.WAIT_VEHICLE and self.last_heartbeat_wall_s is not None:
+    def on_state(self, now_s: float, has_attitude: bool) -> list[Action]:
+        """A vehicle state arrived; with its attitude known the law can run. A state after more
+        than link_timeout_s of silence is the link lost all the same: on the vehicle's clock no
+        time passes while the autopilot is silent, so its next state is the first to show it."""
+        lost = self.on_silence(now_s)
+        self.last_state_s = now_s
+        if lost:
+            return lost
+        if has_attitude and self.mode == Mode.WAIT_VEHICLE and self.last_heartbeat_s is not None:
             return self.to(Mode.WAIT_TARGET, "vehicle state and heartbeat received")
         return []
 
@@ -126,14 +131,14 @@ class ModeMachine:
         retaking = self.mode == Mode.PILOT and self.tc.retake_control
         return not self.standby and (self.mode in STREAMING or retaking)
 
-    def on_silence(self, wall_s: float) -> list[Action]:
-        """The wall clock: LINK_LOST once the autopilot has said nothing for link_timeout_s.
+    def on_silence(self, now_s: float) -> list[Action]:
+        """The shell's clock: LINK_LOST once the autopilot has said nothing for link_timeout_s.
         Any message counts (as MAVProxy's): a lockstep plant on a loaded machine sends its 1 Hz
         HEARTBEAT (plant time) seconds of wall time apart, but its state every step."""
-        heard = [t for t in (self.last_heartbeat_wall_s, self.last_state_wall_s) if t is not None]
-        if self.last_heartbeat_wall_s is None or self.mode == Mode.LINK_LOST:
+        heard = [t for t in (self.last_heartbeat_s, self.last_state_s) if t is not None]
+        if self.last_heartbeat_s is None or self.mode == Mode.LINK_LOST:
             return []
-        if wall_s - max(heard) <= self.tc.link_timeout_s:
+        if now_s - max(heard) <= self.tc.link_timeout_s:
             return []
         self.engaged = False
         return self.to(
