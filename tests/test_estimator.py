@@ -294,6 +294,8 @@ def test_any_input_sequence_gives_known_results_and_finite_estimates(
             assert all(math.isfinite(v) for v in vals)
             assert np.all(np.isfinite(out.cov))
             assert out.target.speed >= 0.0 and 0.0 <= out.quality <= 1.0
-            assert np.allclose(out.cov, out.cov.T)
-            assert np.linalg.eigvalsh(out.cov).min() >= -1e-9 * max(1.0, float(np.abs(out.cov).max()))
+            # symmetric and PSD to rounding at the matrix's own scale (1e17 m^2 after a wild fix)
+            scale = max(1.0, float(np.abs(out.cov).max()))
+            assert np.allclose(out.cov, out.cov.T, atol=1e-12 * scale)
+            assert np.linalg.eigvalsh(out.cov).min() >= -1e-9 * scale
     assert sum(est.counters[r] for r in RESULTS) == len(steps)
