@@ -225,18 +225,23 @@ class _Track:
     held_heading_rad: float | None = None  # last heading that was valid
 
 
-def gate_statistic(bank: ImmTrack | CtrvTrack, z: Vector, R: Matrix) -> float:
-    """Squared Mahalanobis distance of a detection for the gate: the smallest over the modes.
+def gate_statistic(bank: ImmTrack | CtrvTrack, z: Vector, R: Matrix, gate: float) -> float:
+    """Squared Mahalanobis distance of a detection for the gate: the smallest over the modes,
+    or the first within ``gate``.
 
     The validation region is the union of the modes' own gates (Bar-Shalom, Willett and Tian,
     "Tracking and Data Fusion", IMM-PDAF), not the gate of the mixed estimate: at a
     manoeuvre's onset the mixed covariance is still the straight-line mode's, and would
-    reject the very detections that show the manoeuvre. Call after ``bank.predict``.
+    reject the very detections that show the manoeuvre. The modes come likeliest first, and
+    once one takes the detection the others' covariances are not computed: the union's answer
+    is the same. Call after ``bank.predict``.
     """
     d2 = math.inf
     for zp, S in bank.mode_innovations(z.size == 4, R):
         y = z - zp
         d2 = min(d2, float(y @ np.linalg.solve(S, y)))
+        if d2 <= gate:
+            break
     return d2
 
 
@@ -322,12 +327,12 @@ class TargetEstimator:
         try:
             with np.errstate(all="ignore"):  # a non-finite result is caught just below
                 bank.predict(t_s - track.t_s)
-                zp, S = bank.innovation(z.size == 4, R)
-                y = z - zp
                 lost = track_lost(self.params, t_s - track.t_s, position_sigma_m(bank.cartesian()[1]))
-                # a live track gates over the union of its modes; a lost one re-acquires only
-                # inside the narrow gate of its mixed estimate, else through confirmation
-                d2 = float(y @ np.linalg.solve(S, y)) if lost else gate_statistic(bank, z, R)
+                gate = (self._gate_lost if lost else self._gate_live)[z.size == 4]
+                if lost:
+                    d2, far = self._lost_gate_statistic(bank, z, R)
+                else:  # a live track gates over the union of its modes
+                    d2, far = gate_statistic(bank, z, R, gate), False
         except (np.linalg.LinAlgError, ValueError, OverflowError):
             d2, lost = math.nan, True
         if not math.isfinite(d2):
@@ -335,8 +340,6 @@ class TargetEstimator:
             self._non_finite_reset()
             self._start(z, R, t_s)
             return "reinitialised"
-        gate = (self._gate_lost if lost else self._gate_live)[z.size == 4]
-        far = lost and float(np.hypot(*y[:2])) > self.params.reinit_distance_m
         if d2 > gate or far:
             bank.restore(saved)
             return self._confirm_new(track, z, R, t_s)
@@ -356,6 +359,15 @@ class TargetEstimator:
         if self._heading_valid(xp, Pp):
             track.held_heading_rad = float(xp[PSI])
         return "accepted"
+
+    def _lost_gate_statistic(self, bank: ImmTrack | CtrvTrack, z: Vector, R: Matrix) -> tuple[float, bool]:
+        """A lost track re-acquires only inside the narrow gate of its mixed estimate and within
+        reinit_distance_m of it, else through confirmation: the squared Mahalanobis distance,
+        and whether the detection is too far."""
+        zp, S = bank.innovation(z.size == 4, R)
+        y = z - zp
+        far = float(np.hypot(*y[:2])) > self.params.reinit_distance_m
+        return float(y @ np.linalg.solve(S, y)), far
 
     def _confirm_new(self, track: _Track, z: Vector, R: Matrix, t_s: float) -> str:
         """A detection the track did not take: to the candidates (companion.estimation.

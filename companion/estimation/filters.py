@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -163,10 +164,14 @@ class ImmTrack:
         H = measurement_matrix(with_velocity)
         return H @ self.imm.x, H @ self.imm.P @ H.T + R
 
-    def mode_innovations(self, with_velocity: bool, R: Matrix) -> list[tuple[Vector, Matrix]]:
-        """Each mode's predicted measurement and its covariance: the modes' own gates."""
+    def mode_innovations(self, with_velocity: bool, R: Matrix) -> Iterator[tuple[Vector, Matrix]]:
+        """Each mode's predicted measurement and its covariance (the modes' own gates), the
+        likeliest mode first, each computed only when asked for."""
+        assert self.imm is not None
         H = measurement_matrix(with_velocity)
-        return [(H @ f.x, H @ f.P @ H.T + R) for f in self.filters]
+        for i in np.argsort(-self.imm.mu, kind="stable"):
+            f = self.filters[i]
+            yield H @ f.x, H @ f.P @ H.T + R
 
     def update(self, z: Vector, R: Matrix) -> None:
         H = measurement_matrix(z.size == 4)
@@ -282,9 +287,9 @@ class CtrvTrack:
         zp, S = unscented_transform(sigmas_h, self.ukf.Wm, self.ukf.Wc, R)
         return zp, S
 
-    def mode_innovations(self, with_velocity: bool, R: Matrix) -> list[tuple[Vector, Matrix]]:
+    def mode_innovations(self, with_velocity: bool, R: Matrix) -> Iterator[tuple[Vector, Matrix]]:
         """One model: its own innovation."""
-        return [self.innovation(with_velocity, R)]
+        yield self.innovation(with_velocity, R)
 
     def update(self, z: Vector, R: Matrix) -> None:
         if self.startup is not None:
