@@ -240,10 +240,12 @@ class TelemetryConfig:
 class Config:
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     law_name: str = choice(
-        "paper",
+        "predictive",
         LAWS,
-        "which law: `paper` (Xin & Fang 2011 as written); `predictive` (a receding-horizon plan"
-        " through the autopilot's own velocity loop, tuned in `[predictive]`, docs/predictive.md);"
+        "which law: `predictive` (a receding-horizon plan through the autopilot's own velocity loop"
+        " around the paper's law, tuned in `[predictive]`, docs/predictive.md; the default, as the"
+        " best over MAVLink on both flavours with the camera found, README); `paper` (Xin & Fang"
+        " 2011 as written);"
         " `paper-plus` (the paper's law, with the distance demand lowered when holding R around the"
         " target's turn would need more acceleration than `limits.max_accel_m_s2` allows); baselines"
         " `ardupilot-follow` (modelled on ArduCopter's FOLLOW mode) and `px4-follow` (PX4's Follow"

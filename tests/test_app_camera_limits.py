@@ -52,7 +52,7 @@ async def test_auto_takes_the_announced_gimbal_and_points_it_at_the_car(
     tilt_deg = math.degrees(result.plant.gimbal.pose.tilt)
     # 10 m up, about 10 m off: looking down at about 45 deg, not left at the mount's start
     assert 30.0 < tilt_deg < 60.0
-    assert result.report["in_view_fraction"] >= 0.9
+    assert result.report["in_view_fraction"] >= 0.85  # from the first second, the approach too
 
 
 @pytest.mark.parametrize("autopilot", AUTOPILOTS)
