@@ -40,6 +40,7 @@ from companion.values import VehiclePose
 # before the filter is reset; until then such states are dropped (counters.stale_states).
 REBOOT_CONFIRM_STATES = 3
 WATCHDOG_GAP_PERIODS = 2.0  # the watchdog resends once no setpoint went out for this many periods
+TOO_FAST_FOR_S = 2.0  # a target estimated faster than max speed this long is said infeasible
 
 
 def make_estimator(cfg: Config) -> TargetEstimator:
@@ -70,6 +71,7 @@ class Tracker:
         self.limit_reading = LimitReading(cfg.tracker.read_limits)
         self.vehicle_limits = cfg.limits  # what the vehicle will do: the autopilot's, once read
         self.too_fast_said = False
+        self.too_fast_since_t_s: float | None = None
         self.report = StepReport(cfg, self.counters)
         self.attitude: ev.Attitude | None = None
         self.vehicle_t_s: float | None = None
@@ -264,7 +266,7 @@ class Tracker:
             self.control.approach.restart()  # a track that starts (again): the approach envelope may apply
         height_m = self.home_down_m() - pose.down_m
         step, said = self.control.step(mode, est, mm.search(), lp, pose, dt_s, height_m)
-        out += said + self._too_fast(step)
+        out += said + self._too_fast(lp.t_s, step)
         out.append(step.setpoint)
         self.last_setpoint, self.last_send_s = step.setpoint, now_s
         self.counters.setpoints += 1
@@ -277,16 +279,22 @@ class Tracker:
         out += self._point_gimbal(lp.t_s, pose, step, height_m)
         return out + self.report.summary_notice(lp.t_s, mm.mode.value)
 
-    def _too_fast(self, step: Step) -> list[Action]:
-        """A car faster than the vehicle may fly cannot be held: said once."""
+    def _too_fast(self, t_s: float, step: Step) -> list[Action]:
+        """A car faster than the vehicle may fly, for TOO_FAST_FOR_S on end (not one noisy
+        estimate), cannot be held: said once."""
         max_speed = self.cfg.limits.max_speed_m_s
-        if self.too_fast_said or step.target is None or step.target.speed <= max_speed:
+        if step.target is None or step.target.speed <= max_speed:
+            self.too_fast_since_t_s = None
+            return []
+        if self.too_fast_since_t_s is None:
+            self.too_fast_since_t_s = t_s
+        if self.too_fast_said or t_s - self.too_fast_since_t_s < TOO_FAST_FOR_S:
             return []
         self.too_fast_said = True
         return [
             Notice(
-                f"target at {step.target.speed:.1f} m/s is faster than the vehicle may fly"
-                f" ({max_speed:.3g} m/s): infeasible, it will open the distance",
+                f"target at {step.target.speed:.1f} m/s for {TOO_FAST_FOR_S:g} s, faster than the vehicle"
+                f" may fly ({max_speed:.3g} m/s): infeasible, it will open the distance",
                 4,
             )
         ]

@@ -18,19 +18,21 @@ from companion.actions import (
     ReadParams,
     RequestGimbalInformation,
     RequestMode,
+    Setpoint,
 )
 from companion.config import Config
 from companion.estimation.estimator import Estimate, EstimatorParams, TargetEstimator
 from companion.mavlink.decode import Decoder
 from companion.mavlink.wire import mavlink2
-from companion.tracking.control_step import ControlStep
+from companion.tracker import TOO_FAST_FOR_S, Tracker, make_estimator
+from companion.tracking.control_step import ControlStep, Step
 from companion.tracking.counters import TrackerCounters
 from companion.tracking.gimbal import GIMBAL_ASK_PERIOD_S, GIMBAL_DISCOVERY_S, GIMBAL_PERIOD_S, GimbalPointer
 from companion.tracking.intake import DetectionIntake
 from companion.tracking.limit_reading import PARAM_READ_S, LimitReading
 from companion.tracking.modes import Mode, ModeMachine
 from companion.tracking.report import StepReport
-from companion.values import TargetState, VehiclePose
+from companion.values import OwnMotion, TargetState, VehiclePose
 
 CFG = Config()
 OFFBOARD = ev.VehicleMode("px4", "OFFBOARD", is_offboard=True, armed=True)
@@ -317,3 +319,19 @@ def test_the_intake_drops_what_it_cannot_place_and_passes_a_placed_fix_to_the_es
     intake.add_pose(1.0, POSE)
     intake.on_detection(fix, 1.0)
     assert counters.detections == 1 and est.track_time_s is not None
+
+
+def test_a_target_faster_than_the_vehicle_for_two_seconds_is_said_infeasible_once() -> None:
+    tracker = Tracker(CFG, make_estimator(CFG))
+    own = OwnMotion(0.0, 0.0, 0.0, 0.0, 0.0)
+    max_speed = CFG.limits.max_speed_m_s
+
+    def step(speed: float) -> Step:
+        return Step(Setpoint(0.0, 0.0, 0.0, 0.0, 0), own, TargetState(20.0, 0.0, 0.0, speed, 0.0), None)
+
+    assert tracker._too_fast(0.0, step(max_speed + 5.0)) == []
+    assert tracker._too_fast(1.0, step(max_speed - 1.0)) == []  # one noisy estimate: not said
+    assert tracker._too_fast(1.5, step(max_speed + 5.0)) == []
+    said = tracker._too_fast(1.5 + TOO_FAST_FOR_S, step(max_speed + 5.0))
+    assert len(said) == 1 and "infeasible" in said[0].text and said[0].severity == 4
+    assert tracker._too_fast(10.0, step(max_speed + 5.0)) == []  # once
