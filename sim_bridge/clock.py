@@ -114,11 +114,15 @@ class PlantClock:
             self._answer.set()
 
     async def wait_answer(self, timeout_s: float) -> bool:
-        """True if the answer came within timeout_s of wall time."""
+        """True if the answer came within timeout_s of wall time.
+
+        asyncio.timeout, not asyncio.wait_for: on Python 3.11 wait_for returns the answer and
+        drops a cancellation that comes as the answer does, and the cancelled plant stepped on."""
         if self._answer.is_set():
             return True
         try:
-            await asyncio.wait_for(self._answer.wait(), timeout_s)
+            async with asyncio.timeout(timeout_s):
+                await self._answer.wait()
         except TimeoutError:
             return False
         return True
