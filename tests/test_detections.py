@@ -140,7 +140,41 @@ def test_follow_target_needs_the_position_bit_and_uses_velocity_only_with_its_bi
     assert both is not None and both.vel == (3.0, 4.0)
 
 
-def test_follow_target_time_is_its_own_when_on_the_vehicle_clock() -> None:
-    assert det.follow_target_time(12_340, 12.5, 0.05) == pytest.approx(12.34)
-    utc_ms = 1_765_000_000_000
-    assert det.follow_target_time(utc_ms, 12.5, 0.05) == pytest.approx(12.45)
+@pytest.mark.parametrize(
+    "sender_offset_s", [-4.0, 0.0, 7200.0, 1.766e9], ids=["boot", "same", "hours", "unix"]
+)
+def test_a_sender_clock_dates_by_arrival_and_keeps_its_own_spacing(sender_offset_s: float) -> None:
+    clock = det.SenderClock()
+    arrivals = [(10.0, 0.010), (10.1, 0.030), (10.2, 0.010), (10.2, 0.060)]  # (sent, delay), vehicle s
+    dated = [clock.vehicle_time(sent + sender_offset_s, sent + delay) for sent, delay in arrivals]
+    # The first message sets the offset; the 30 ms one is dated by its own stamp, 10 ms after
+    # sending; the last one is a copy of the third, 50 ms late: the third's time.
+    assert dated == pytest.approx([10.010, 10.110, 10.210, 10.210], abs=1e-3)  # drift: 1 ms per s
+
+
+def test_a_sender_clock_that_steps_is_learnt_again() -> None:
+    clock = det.SenderClock()
+    clock.vehicle_time(100.0, 10.0)
+    # The sender restarted: its arrival again.
+    assert clock.vehicle_time(0.1, 10.1) == pytest.approx(10.1, abs=1e-3)
+    assert clock.vehicle_time(0.2, 10.25) == pytest.approx(10.2, abs=1e-3)
+
+
+def test_a_sender_that_leaves_the_stamp_0_is_dated_by_each_arrival() -> None:
+    clock = det.SenderClock()
+    # Not the first arrival for all of them (a constant stamp would look like one message
+    # sent once and held up ever longer), nor the estimator's "a copy" for every later one.
+    assert [clock.vehicle_time(0.0, t) for t in (10.0, 10.1, 10.2)] == [10.0, 10.1, 10.2]
+
+
+def test_a_sender_on_the_vehicle_clock_is_dated_by_its_stamp_others_by_arrival() -> None:
+    # Stamps never more than the 50 ms latency behind their arrival: the vehicle's clock (the
+    # plant's camera; the arrival itself is the last state's time, up to a state period old).
+    synced = det.SenderClock()
+    assert [synced.capture_time(t, t + 0.03, 0.05) for t in (10.0, 10.1)] == pytest.approx([10.0, 10.1])
+    booted_late = det.SenderClock()  # 4 s behind: arrival less the latency
+    assert booted_late.capture_time(6.0, 10.03, 0.05) == pytest.approx(9.98)
+    ahead = det.SenderClock()  # ahead of the vehicle: it arrived before its stamp, not vehicle time
+    assert ahead.capture_time(10.02, 10.0, 0.05) == pytest.approx(9.95)
+    unstamped = det.SenderClock()
+    assert unstamped.capture_time(0.0, 10.0, 0.05) == pytest.approx(9.95)

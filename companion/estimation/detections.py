@@ -15,9 +15,12 @@ a pinhole camera whose horizontal field of view spans the image width.
 
 Times (chosen by the tracker): CAMERA_TRACKING_* carry no time field, so their capture time
 is the time_boot_ms of the GIMBAL_DEVICE_ATTITUDE_STATUS sent with the frame when one is recent,
-else the latest vehicle time minus the configured latency; FOLLOW_TARGET.timestamp is used when
-it is on the vehicle's clock (within MAX_CLOCK_SKEW_S of it), else the latency rule applies
-(phones stamp UTC).
+else the latest vehicle time minus the configured latency. FOLLOW_TARGET.timestamp is on the
+sender's clock (its boot, or Unix time on a phone), never taken as the vehicle's: a detector
+that booted with the autopilot is a few seconds off it, which no window can tell from a real
+delay. A SenderClock dates each beacon by its arrival (the same latency rule), with the
+sender's stamps giving only the spacing between its messages, or by its stamp when the stamps
+are never more than the latency behind their arrival (see SenderClock.capture_time).
 """
 
 from __future__ import annotations
@@ -32,7 +35,12 @@ from companion.values import CameraConfig, Measurement, VehiclePose
 
 MAX_RANGE_M = 500.0  # a ray meeting the ground farther than this is too flat to use
 MIN_RAY_DOWN = 0.02  # the ray's down component (unit vector) below which it misses the ground
-MAX_CLOCK_SKEW_S = 5.0
+# The sender's clock may drift from the vehicle's this fast (1000 ppm: ten times a poor
+# crystal's), so the least delay seen is let rise by it, s per s.
+MAX_CLOCK_DRIFT = 1.0e-3
+# A message this much later than the least delay says the sender's clock stepped (it restarted,
+# or NTP set it): its offset is learnt again from this message.
+CLOCK_STEP_S = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -200,12 +208,41 @@ def geo_to_measurement(
     )
 
 
-def follow_target_time(timestamp_ms: int, vehicle_t_s: float, latency_s: float) -> float:
-    """FOLLOW_TARGET's own time when it is on the vehicle's clock, else vehicle time - latency."""
-    t = timestamp_ms * 1e-3
-    if abs(t - vehicle_t_s) <= MAX_CLOCK_SKEW_S:
-        return t
-    return vehicle_t_s - latency_s
+class SenderClock:
+    """The vehicle time of a sender's messages, from their arrival (vehicle time when received).
+
+    The offset (vehicle time - sender time) is the least seen, so the fastest message is dated
+    at its arrival and a later one that was held up on the way by its own stamp: jitter on the
+    way does not reach the filter, a duplicate gets its original's time (and the estimator drops
+    it), and any sender clock works: boot, hours off, Unix time. A message more than
+    CLOCK_STEP_S later than that means the sender's clock stepped: the offset starts again.
+    A stamp of 0 is no stamp: such a message is dated by its arrival alone."""
+
+    def __init__(self) -> None:
+        self.offset_s: float | None = None
+        self.last_arrival_s = 0.0
+
+    def vehicle_time(self, sender_t_s: float, arrival_t_s: float) -> float:
+        if sender_t_s <= 0.0:
+            return arrival_t_s  # no stamp (a sender that leaves it 0): its arrival, each one
+        offset_s = arrival_t_s - sender_t_s
+        if self.offset_s is not None:
+            drifted_s = self.offset_s + MAX_CLOCK_DRIFT * max(arrival_t_s - self.last_arrival_s, 0.0)
+            if offset_s - drifted_s <= CLOCK_STEP_S:
+                offset_s = min(offset_s, drifted_s)
+        self.offset_s, self.last_arrival_s = offset_s, arrival_t_s
+        return sender_t_s + offset_s
+
+    def capture_time(self, sender_t_s: float, arrival_t_s: float, latency_s: float) -> float:
+        """The message's capture time: its vehicle_time less the configured latency, unless its
+        stamps are never more than latency_s behind their arrival (the least delay in [0,
+        latency_s]): then the sender is on the vehicle's clock (the autopilot's own camera, one
+        synchronised by TIMESYNC) and its stamp is the capture time. A sender whose own clock
+        is that close to the vehicle's is misdated by latency_s at most."""
+        arrival_s = self.vehicle_time(sender_t_s, arrival_t_s)
+        if sender_t_s > 0.0 and self.offset_s is not None and 0.0 <= self.offset_s <= latency_s:
+            return sender_t_s
+        return arrival_s - latency_s
 
 
 def follow_target_to_measurement(

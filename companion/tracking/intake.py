@@ -44,6 +44,7 @@ class DetectionIntake:
         self.gimbal: ev.GimbalAttitude | None = None
         self.home: ev.HomePosition | None = None
         self.geo_home: detections.Home | None = None  # the same home, as geo detections take it
+        self.beacon_clock = detections.SenderClock()  # FOLLOW_TARGET's sender's clock, to the vehicle's
 
     def home_down_m(self) -> float:
         return self.home.down_m if self.home is not None else 0.0
@@ -125,7 +126,7 @@ class DetectionIntake:
                 det.vel_ned_m_s, det.vel_acc_m_s, home, cam,
             )  # fmt: skip
             return m, None
-        t_s = detections.follow_target_time(det.timestamp_ms, vehicle_t_s, cam.latency_s)
+        t_s = self.beacon_clock.capture_time(det.timestamp_ms * 1e-3, vehicle_t_s, cam.latency_s)
         m = detections.follow_target_to_measurement(
             t_s, det.lat_e7, det.lon_e7, det.alt_m, det.vel_ned_m_s, det.position_cov, home, cam
         )
