@@ -97,6 +97,7 @@ class App:
         self._mode_tasks: set[asyncio.Task[Any]] = set()
         self.closing = False
         self.link_failure: str | None = None  # the vehicle link ended for good: run() raises it
+        self.interrupted_by: str | None = None  # the signal that stopped the app (SIGINT, SIGTERM)
 
     # ---- events --------------------------------------------------------------------
 
@@ -248,11 +249,15 @@ class App:
 
     # ---- run -----------------------------------------------------------------------
 
+    def _on_signal(self, sig: signal.Signals) -> None:
+        self.interrupted_by = sig.name
+        self.stop.set()
+
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError):
-                loop.add_signal_handler(sig, self.stop.set)
+                loop.add_signal_handler(sig, self._on_signal, sig)
         if self.freeze_gc:
             freeze_startup_heap()  # before the links open: the collection itself takes 0.1 s or more
         try:
@@ -291,8 +296,8 @@ class App:
             log.info("%s", self.tracker.summary())
             counters = self.backend.counters() | self.tracker.counter_values()
             log.info("counters: %s", ", ".join(f"{k}={v}" for k, v in counters.items() if v))
+            await self.backend.close()  # first: a message still arriving would be written after close
             self.telemetry.close()
-            await self.backend.close()
             for sig in (signal.SIGINT, signal.SIGTERM):
                 with contextlib.suppress(NotImplementedError, RuntimeError):
                     loop.remove_signal_handler(sig)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 EXIT_USAGE = 2  # bad command line, configuration or scenario
 EXIT_RUNTIME = 1  # a run that could not complete (link lost at start, device missing, ...)
+EXIT_INTERRUPTED = 130  # stopped by Ctrl-C before its end (128 + SIGINT, as the shell reports it)
 
 
 class UsageError(Exception):

@@ -7,7 +7,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from companion.errors import EXIT_USAGE, RuntimeFailure, UsageError
+from companion.errors import EXIT_INTERRUPTED, EXIT_USAGE, RuntimeFailure, UsageError
 
 # Each entry: a module with `add_parser(subparsers)` that sets `func(args) -> int` as default.
 SUBCOMMANDS = {
@@ -52,7 +52,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"companion: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
-        return 130
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

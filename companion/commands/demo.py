@@ -7,7 +7,8 @@ is printed and checked against the paper's bounds (LAW.md: d in [R, R + R_max] a
 if the target was lost (out of view longer than the plant's loss rule); a bound exceeded
 otherwise is a warning, and an error (exit 1) with --strict. The bounds are the paper's claims
 on its ideal kinematics; on the calibrated autopilot models the paper's law can exceed them
-(docs/plant.md), and `companion paper` checks them on the paper's own vehicle.
+(docs/plant.md), and `companion paper` checks them on the paper's own vehicle. SIGINT or
+SIGTERM stops the flight at once: no report, no verdict, exit 130 (EXIT_INTERRUPTED).
 
 By default the plant runs in lockstep with the tracker (each 20 ms step waits for the setpoint
 that answers its state), so a run is deterministic and takes seconds; --speedup N runs the
@@ -30,7 +31,7 @@ from pathlib import Path
 from companion.commands import plot as cmd_plot
 from companion.commands.run import add_common, setup_logging
 from companion.config import load_config
-from companion.errors import UsageError
+from companion.errors import EXIT_INTERRUPTED, UsageError
 from companion.evaluation.bounds import PAPER_CONFIG, paper_bounds, violations
 from companion.evaluation.flight import Flight, fly
 from sim_bridge.scenario import find_scenario, load_scenario
@@ -91,7 +92,14 @@ def run(args: argparse.Namespace) -> int:
         "demo: scenario %s (%.0f s), %s flavour, %s", scenario.name, scenario.duration_s,
         flight.autopilot, "lockstep" if flight.lockstep else f"speed-up {flight.speedup:g}x",
     )  # fmt: skip
-    report = asyncio.run(fly(flight)).report
+    result = asyncio.run(fly(flight))
+    if result.cut_short:
+        log.warning(
+            "demo interrupted (%s) at t = %.1f s of %.0f s: no report, no verdict",
+            result.app.interrupted_by or "stopped", result.plant.clock.t_s, scenario.duration_s,
+        )  # fmt: skip
+        return EXIT_INTERRUPTED
+    report = result.report
     text = json.dumps(report, indent=2)
     print(text)
     (Path(args.report) if args.report else out / "report.json").write_text(text + "\n", encoding="utf-8")

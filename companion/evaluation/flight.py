@@ -13,6 +13,7 @@ with a deterministic app is deterministic and takes seconds; otherwise the plant
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import socket
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, replace
@@ -63,9 +64,10 @@ class Flight:
 
 @dataclass(slots=True)
 class FlightResult:
-    report: dict[str, Any]  # the plant's ground-truth report (sim_bridge.report)
+    report: dict[str, Any]  # the plant's ground-truth report (sim_bridge.report), to its end or the cut
     app: App
     plant: Plant
+    cut_short: bool = False  # the app stopped before the scenario's end (a signal): the report so far
 
 
 def calibrated_camera(cam: CameraConfig, scenario: Scenario) -> CameraConfig:
@@ -114,15 +116,25 @@ async def fly(flight: Flight, plant_hook: PlantHook | None = None) -> FlightResu
     log_dir = flight.log_dir
     await plant.start(trace_path=log_dir / TRACE_NAME if log_dir is not None else None)
     hook = loop.create_task(plant_hook(plant, app)) if plant_hook is not None else None
+    flown = loop.create_task(plant.run_until_done())
     try:
-        report = await plant.run_until_done()
+        await asyncio.wait({flown, app_task}, return_when=asyncio.FIRST_COMPLETED)
+        cut_short = not flown.done()
+        if cut_short:
+            # Stopped by a signal: a lockstep plant would wait out the rest of the scenario for
+            # answers that no longer come (2 minutes of a 60 s turn), and call the car lost.
+            flown.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await flown
+        report = plant.report() if cut_short else flown.result()
     finally:
         if hook is not None:
             hook.cancel()
+        flown.cancel()
         app.stop.set()
         await app_task
         await plant.stop()
-    return FlightResult(report, app, plant)
+    return FlightResult(report, app, plant, cut_short)
 
 
 def _make_app(flight: Flight, app_port: int) -> App:
