@@ -2,6 +2,11 @@
 
 Bad input (scenario, options, a port in use) is one line on stderr and an exit code: 2 for
 bad usage or a bad scenario, 1 when the plant cannot run; never a traceback.
+
+SIGINT (Ctrl-C) or SIGTERM ends the run at the step it is in: the report and trace of what
+was flown are written (the report's ``stopped_by`` names the signal), the summary printed,
+exit 0. The handlers are installed whatever the plant inherited: a shell script's ``&`` starts
+it with SIGINT ignored.
 """
 
 from __future__ import annotations
@@ -11,11 +16,15 @@ import asyncio
 import gc
 import json
 import math
+import signal
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
 
-from sim_bridge.scenario import ScenarioError, find_scenario, load_scenario
-from sim_bridge.server import Plant, PlantConfig, parse_listen, parse_out, run_plant
+from sim_bridge.report import write_report
+from sim_bridge.scenario import Scenario, ScenarioError, find_scenario, load_scenario
+from sim_bridge.server import Plant, PlantConfig, parse_listen, parse_out
 from sim_bridge.signing import load_key
 
 EXIT_USAGE = 2
@@ -51,6 +60,52 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trace", metavar="FILE.csv", help="write the time series")
     p.add_argument("--signing-key", metavar="HEX|FILE", help="MAVLink 2 signing key: 64 hex digits or a file")
     return p
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+async def run_until_stopped(
+    scenario: Scenario,
+    config: PlantConfig,
+    report_path: str | Path | None,
+    trace_path: str | Path | None,
+    on_started: Callable[[Plant], None],
+) -> dict[str, Any]:
+    """The scenario flown to its end or to a SIGINT / SIGTERM; its report (written if asked)."""
+    loop = asyncio.get_running_loop()
+    plant = Plant(scenario, config)
+    stopped_by: list[str] = []
+    flown: asyncio.Task[dict[str, Any]] | None = None
+
+    def on_signal(sig: signal.Signals) -> None:
+        if not stopped_by:
+            stopped_by.append(sig.name)
+            print(f"sim-bridge: {sig.name}: stopping at t = {plant.clock.t_s:.2f} s", file=sys.stderr)
+        if flown is not None:
+            flown.cancel()
+
+    for sig in STOP_SIGNALS:  # replaces an inherited SIG_IGN as well
+        loop.add_signal_handler(sig, on_signal, sig)
+    try:
+        await plant.start(trace_path)
+        on_started(plant)
+        flown = loop.create_task(plant.run_until_done())
+        if stopped_by:  # a signal while the sockets opened
+            flown.cancel()
+        try:
+            report = await flown
+        except asyncio.CancelledError:
+            if not stopped_by:
+                raise
+            report = plant.report() | {"stopped_by": stopped_by[0]}
+    finally:
+        for sig in STOP_SIGNALS:
+            loop.remove_signal_handler(sig)
+        await plant.stop()
+    if report_path is not None:
+        write_report(report, report_path)
+    return report
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -89,14 +144,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     gc.collect()
     gc.freeze()
     try:
-        report = asyncio.run(run_plant(scenario, config, args.report, args.trace, on_started=started))
+        report = asyncio.run(run_until_stopped(scenario, config, args.report, args.trace, started))
     except OSError as exc:
         print(f"sim-bridge: error: cannot open the endpoint ({exc.strerror or exc})", file=sys.stderr)
         return EXIT_RUNTIME
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # before the handlers were installed
         return 130
     summary = {
-        k: report[k] for k in ("scenario", "autopilot", "duration_s", "distance_m", "offboard_fraction")
+        k: report[k]
+        for k in ("scenario", "autopilot", "duration_s", "distance_m", "offboard_fraction", "stopped_by")
+        if k in report
     }
     print(json.dumps(summary))
     return 0
