@@ -253,6 +253,28 @@ class App:
         self.interrupted_by = sig.name
         self.stop.set()
 
+    async def _start_backend(self) -> bool:
+        """Open the links; False if a stop came first (the opening is then cancelled)."""
+        start = asyncio.get_running_loop().create_task(self.backend.start(self.on_event))
+        stop_wait = asyncio.get_running_loop().create_task(self.stop.wait())
+        try:
+            await asyncio.wait({start, stop_wait}, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            stop_wait.cancel()
+        if not start.done():
+            start.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await start
+            return False
+        start.result()  # its failure, if it failed
+        return True
+
+    @staticmethod
+    def _remove_signal_handlers(loop: asyncio.AbstractEventLoop) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.remove_signal_handler(sig)
+
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -261,12 +283,16 @@ class App:
         if self.freeze_gc:
             freeze_startup_heap()  # before the links open: the collection itself takes 0.1 s or more
         try:
-            await self.backend.start(self.on_event)
+            opened = await self._start_backend()
         except BaseException:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                with contextlib.suppress(NotImplementedError, RuntimeError):
-                    loop.remove_signal_handler(sig)
+            self._remove_signal_handlers(loop)
             raise
+        if not opened:  # stopped while the link was still opening (a TCP autopilot not up yet)
+            log.info("stopped before the link to the autopilot opened")
+            await self.backend.close()
+            self.telemetry.close()
+            self._remove_signal_handlers(loop)
+            return 0
         self.started.set()
         timer = self._spawn(self._timer())
         rc = 0
@@ -298,9 +324,7 @@ class App:
             log.info("counters: %s", ", ".join(f"{k}={v}" for k, v in counters.items() if v))
             await self.backend.close()  # first: a message still arriving would be written after close
             self.telemetry.close()
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                with contextlib.suppress(NotImplementedError, RuntimeError):
-                    loop.remove_signal_handler(sig)
+            self._remove_signal_handlers(loop)
         if self.link_failure is not None:
             raise RuntimeFailure(self.link_failure)
         return rc

@@ -42,6 +42,15 @@ class VehicleConfig:
         " listen (docs/mavlink-interface.md, links). `--connect` overrides it",
         "URL",
     )
+    connect_timeout_s: float = number(
+        0.0,
+        "s",
+        0.0,
+        86400.0,
+        "`tcp://` only: a refused connection is retried every second, with a log line, for this long"
+        " before the app gives up (exit 1); 0 retries until it connects or is stopped, as MAVProxy and"
+        " QGroundControl do",
+    )
     autopilot: str = choice(
         "auto",
         AUTOPILOTS,

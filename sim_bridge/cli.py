@@ -7,6 +7,10 @@ SIGINT (Ctrl-C) or SIGTERM ends the run at the step it is in: the report and tra
 was flown are written (the report's ``stopped_by`` names the signal), the summary printed,
 exit 0. The handlers are installed whatever the plant inherited: a shell script's ``&`` starts
 it with SIGINT ignored.
+
+On TCP (ArduPilot's default, tcp:0.0.0.0:5760) the scenario's clock starts when the first
+client connects, as ArduCopter SITL waits for its SERIAL0 client: the car does not drive off
+before the app is there, whichever is started first.
 """
 
 from __future__ import annotations
@@ -131,13 +135,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             start_airborne=args.airborne,
             duration_s=args.duration,
             signing_key=load_key(args.signing_key) if args.signing_key else None,
+            wait_for_client=True,  # on TCP only, as ArduCopter SITL's SERIAL0
         )
     except (ScenarioError, ValueError) as exc:
         print(f"sim-bridge: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
 
     def started(plant: Plant) -> None:
-        print(f"sim-bridge: {args.autopilot} plant up, port {plant.bound_port}", file=sys.stderr)
+        waits = "; the scenario starts when a TCP client connects" if plant.tcp else ""
+        print(f"sim-bridge: {args.autopilot} plant up, port {plant.bound_port}{waits}", file=sys.stderr)
 
     # A stand-in for SITL streams at 50 Hz: one full collection of this process's start-up heap
     # would hold a state back 0.1 s or more (bench/bench_stream.py), so that heap is frozen.

@@ -119,6 +119,9 @@ class PlantConfig:
     start_airborne: bool = False  # at the scenario's [vehicle] alt, armed, in the hold mode
     duration_s: float | None = None  # None: the scenario's duration_s
     signing_key: bytes | None = None  # MAVLink 2 signing: sign output, drop unsigned input
+    # tcp: the timeline starts when the first TCP client connects, as ArduCopter SITL's SERIAL0
+    # does (the `sim-bridge` command sets it when it listens on TCP)
+    wait_for_client: bool = False
 
 
 def _parse_hostport(text: str, what: str) -> tuple[str, int]:
@@ -230,6 +233,7 @@ class Plant:
         self.detections_sent = 0
         self.done = asyncio.Event()
         self.bound_port: int | None = None  # the listen port actually bound
+        self.tcp = self._listen[0] == "tcp"  # serves TCP (else binds UDP)
         self.out_port: int | None = None  # TCP flavour: the port of the UDP out socket
         self._trace: TraceWriter | None = None
         self._mavs = {c: self._codec(c) for c in (COMPID_AUTOPILOT, COMPID_CAMERA, COMPID_GIMBAL)}
@@ -238,6 +242,7 @@ class Plant:
         self._tcp_server: asyncio.Server | None = None
         self._tcp_writers: dict[int, asyncio.StreamWriter] = {}
         self._tcp_tasks: set[asyncio.Task[None]] = set()
+        self.client_connected = asyncio.Event()  # a TCP client has connected (wait_for_client)
         self._stream_defaults_s = {**DEFAULT_STREAMS_S, **flavour.extra_streams_s}
         self._stream_steps = {name: 0 for name in OPTIONAL_STREAMS}
         self._stream_steps.update({name: self._steps(s) for name, s in self._stream_defaults_s.items()})
@@ -279,6 +284,8 @@ class Plant:
         """Fly the timeline to duration_s and return the report (sockets stay open)."""
         clock = self.clock
         end_k = round(self.duration_s / clock.timing.send_period_s)
+        if self.config.wait_for_client and self._tcp_server is not None:
+            await self.client_connected.wait()
         clock.start()
         while True:
             t = clock.t_s
@@ -721,6 +728,7 @@ class Plant:
     async def _on_tcp_client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         key = id(writer)
         self._tcp_writers[key] = writer
+        self.client_connected.set()
         task = asyncio.current_task()
         if task is not None:
             self._tcp_tasks.add(task)

@@ -190,7 +190,11 @@ def test_a_link_that_cannot_open_is_one_line_and_exit_1(
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind(("127.0.0.1", 0))
         closed = s.getsockname()[1]  # nothing listens once it is closed
+    # A TCP autopilot that is not up is retried (tests/test_tcp_connect.py): here for 1 s.
+    cfg = tmp_path / "tcp.toml"
+    cfg.write_text("[vehicle]\nconnect_timeout_s = 1\n", encoding="utf-8")
     for url in (f"tcp://127.0.0.1:{closed}", f"serial://{tmp_path}/no-such-tty:57600"):
-        assert cli.main(["run", "--connect", url]) == 1
+        assert cli.main(["run", "--connect", url, "--config", str(cfg)]) == 1
         err = capsys.readouterr().err
-        assert "cannot open" in err and err.count("\n") == 1 and "Traceback" not in err
+        errors = [line for line in err.splitlines() if "error:" in line]
+        assert len(errors) == 1 and "cannot open" in errors[0] and "Traceback" not in err, err

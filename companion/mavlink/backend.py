@@ -145,8 +145,9 @@ class LinkBackend:
         self.tlog = TlogWriter(log_dir / "mavlink.tlog") if log_dir is not None else None
         own = (vc.own_sysid, vc.own_compid)
         self.vehicle = MavlinkLink(
-            parse_url(connect), *own, self._on_vehicle_msg, self.tlog, self._on_lost, vc.signing_key
-        )
+            parse_url(connect), *own, self._on_vehicle_msg, self.tlog, self._on_lost, vc.signing_key,
+            vc.connect_timeout_s,
+        )  # fmt: skip
         self.det_link = (
             MavlinkLink(parse_url(detections_url), *own, self._on_det_msg, self.tlog, None, vc.signing_key)
             if detections_url

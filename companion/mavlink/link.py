@@ -57,8 +57,10 @@ class MavlinkLink:
         tlog: TlogWriter | None = None,
         on_lost: Callable[[str], None] | None = None,
         signing_key: bytes | None = None,
+        connect_timeout_s: float = 0.0,
     ) -> None:
         self.endpoint = endpoint
+        self.connect_timeout_s = connect_timeout_s  # tcp: how long a refused connect is retried
         self.on_message = on_message
         self.on_lost = on_lost  # a stream (serial, TCP) ended: called once with why
         self.tlog = tlog
@@ -85,7 +87,9 @@ class MavlinkLink:
         }
 
     async def open(self) -> None:
-        self.transport = await open_transport(self.endpoint, self._on_data, self._on_error, self._on_lost)
+        self.transport = await open_transport(
+            self.endpoint, self._on_data, self._on_error, self._on_lost, self.connect_timeout_s
+        )
 
     @property
     def peer(self) -> Address:

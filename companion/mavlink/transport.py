@@ -8,8 +8,10 @@ callback; what the bytes mean is the MAVLink layer's business (companion.mavlink
 from __future__ import annotations
 
 import asyncio
+import logging
 import os
 import termios
+import time
 import tty
 from collections.abc import Callable
 from typing import Any
@@ -19,6 +21,11 @@ from companion.mavlink.url import Endpoint
 
 Address = tuple[str, int] | None
 OnData = Callable[[bytes, Address], None]
+
+log = logging.getLogger("companion")
+
+TCP_RETRY_S = 1.0  # a refused TCP connection is tried again this often (MAVProxy: 1 s)
+TCP_RETRY_LOG_S = 30.0  # while retrying, a reminder this often
 
 
 class Transport:
@@ -159,8 +166,10 @@ async def open_transport(
     on_data: OnData,
     on_error: Callable[[Exception], None],
     on_lost: Callable[[], None],
+    connect_timeout_s: float = 0.0,
 ) -> Transport:
-    """Open the endpoint; raises RuntimeFailure with one line if it cannot."""
+    """Open the endpoint; raises RuntimeFailure with one line if it cannot. A TCP server that
+    is not up yet (refused, unreachable) is retried: for connect_timeout_s, 0 for ever."""
     loop = asyncio.get_running_loop()
     try:
         if ep.kind == "udpin":
@@ -177,7 +186,7 @@ async def open_transport(
             return UdpTransport(t, (host, port))
         if ep.kind == "tcp":
             peer = (ep.host, ep.port)
-            tt, _ = await loop.create_connection(lambda: _Stream(on_data, peer, on_lost), ep.host, ep.port)
+            tt = await _connect_tcp(ep, lambda: _Stream(on_data, peer, on_lost), connect_timeout_s)
             return TcpTransport(tt, peer)
         fd = os.open(ep.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         try:
@@ -192,3 +201,33 @@ async def open_transport(
         return SerialTransport(loop, fd, on_data, on_lost)
     except OSError as exc:
         raise RuntimeFailure(f"{ep}: cannot open ({exc.strerror or exc})") from None
+
+
+async def _connect_tcp(ep: Endpoint, protocol: Callable[[], _Stream], timeout_s: float) -> Any:
+    """The TCP connection, retried every TCP_RETRY_S while refused (an autopilot or SITL that
+    is not up yet), with a log line at the first refusal and every TCP_RETRY_LOG_S after;
+    OSError once timeout_s (> 0) has passed."""
+    loop = asyncio.get_running_loop()
+    start_s = time.monotonic()
+    next_log_s = start_s
+    while True:
+        try:
+            tt, _ = await loop.create_connection(protocol, ep.host, ep.port)
+        except OSError as exc:  # refused, unreachable, timed out
+            why = os.strerror(exc.errno) if exc.errno else str(exc)  # not asyncio's "Connect call failed"
+            now = time.monotonic()
+            waited_s = now - start_s
+            if timeout_s > 0.0 and waited_s + TCP_RETRY_S > timeout_s:
+                raise OSError(exc.errno, f"{why}; gave up after {waited_s:.0f} s") from None
+            if now >= next_log_s:
+                until = f"for up to {timeout_s:g} s" if timeout_s > 0.0 else "until it answers (Ctrl-C stops)"
+                log.warning(
+                    "%s: cannot connect (%s); is the autopilot up? retrying every %g s %s",
+                    ep, why, TCP_RETRY_S, until,
+                )  # fmt: skip
+                next_log_s = now + TCP_RETRY_LOG_S
+            await asyncio.sleep(TCP_RETRY_S)  # the retry period itself, as MAVProxy's
+            continue
+        if time.monotonic() - start_s > TCP_RETRY_S:
+            log.info("%s: connected after %.0f s", ep, time.monotonic() - start_s)
+        return tt
