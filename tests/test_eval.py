@@ -229,6 +229,33 @@ def test_eval_command_writes_tables_and_figures(short_suite: Path, tmp_path: Pat
         assert (out / name).stat().st_size > 1000
 
 
+@pytest.mark.parametrize("cfg_speed", [None, 7.5], ids=["default config", "own config"])
+def test_eval_on_a_scenario_without_airframe_limits_flies_the_configs_and_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], cfg_speed: float | None
+) -> None:
+    # issue 21: a [vehicle] without max_speed / max_accel (sim-bridge and the demo take it)
+    # crashed eval in limits.py with a TypeError.
+    text = (Path(__file__).parents[1] / "scenarios" / "straight.toml").read_text(encoding="utf-8")
+    mine = tmp_path / "mine.toml"
+    mine.write_text(re.sub(r"(?m)^max_(speed|accel) = .*\n", "", text), encoding="utf-8")
+    assert load_scenario(mine).vehicle.limits.max_speed is None
+    argv = ["eval", "--scenario", str(mine), "--laws", "paper", "--airframes", "3", "--seeds", "1"]
+    argv += ["--jobs", "1", "--source", "oracle", "--out", str(tmp_path / "out"), "--quiet", "--no-figures"]
+    if cfg_speed is not None:
+        cfg = tmp_path / "cfg.toml"
+        cfg.write_text(f"[limits]\nmax_speed_m_s = {cfg_speed}\n", encoding="utf-8")
+        argv += ["--config", str(cfg)]
+    assert cli.main(argv) == 0
+    speed = cfg_speed if cfg_speed is not None else load_config(None).limits.max_speed_m_s
+    err = capsys.readouterr().err
+    assert (
+        f"eval: mine.toml: airframe top speed {speed:g} m/s from the configuration's limits.max_speed_m_s"
+        in err
+    ), err
+    md = (tmp_path / "out" / "results.md").read_text(encoding="utf-8")
+    assert f"| straight | 3 | 5.00 | {speed:.2f} |" in md, md
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [

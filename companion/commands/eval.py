@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 from companion import control
@@ -162,6 +163,11 @@ def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)  # a bad file fails here, in one line, before any run starts
     if args.config is not None:
         config = str(args.config.resolve())
+    for path in files:
+        max_speed, source = evaluation.airframe_speed_m_s(load_scenario(path), config)
+        if source != "the scenario's [vehicle] max_speed":
+            print(f"eval: {path.name}: airframe top speed {max_speed:g} m/s from {source} (the scenario "
+                  "has no [vehicle] max_speed); max_accel from --airframes", file=sys.stderr)  # fmt: skip
     searches = evaluation.SEARCHES[args.search or ("on" if cfg.tracker.search_s > 0.0 else "off")]
     specs = evaluation.make_specs(
         files, laws, args.seeds, airframes, args.source, plants, autopilots, config, searches

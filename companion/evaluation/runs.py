@@ -119,11 +119,22 @@ class Trace:
         self.in_view.append(s.in_view)
 
 
+def airframe_speed_m_s(sc: Scenario, config: str) -> tuple[float, str]:
+    """The airframe's top speed and where it comes from: the scenario's [vehicle] max_speed,
+    else the app's configuration's limits.max_speed_m_s (what the app flies to; `companion
+    demo` takes a scenario without it the same way)."""
+    if sc.vehicle.limits.max_speed is not None:
+        return sc.vehicle.limits.max_speed, "the scenario's [vehicle] max_speed"
+    return load_config(config or None).limits.max_speed_m_s, "the configuration's limits.max_speed_m_s"
+
+
 def scenario_for(spec: RunSpec) -> Scenario:
-    """The spec's scenario with its airframe's acceleration and the plant's noise seed (the
-    scenario's seed with the spec's)."""
+    """The spec's scenario with its airframe's acceleration (and its top speed, where the
+    scenario has none: airframe_speed_m_s) and the plant's noise seed (the scenario's seed
+    with the spec's)."""
     sc = load_scenario(spec.scenario_path)
-    limits_ = replace(sc.vehicle.limits, max_accel=spec.max_accel_m_s2)
+    max_speed, _ = airframe_speed_m_s(sc, spec.config)
+    limits_ = replace(sc.vehicle.limits, max_speed=max_speed, max_accel=spec.max_accel_m_s2)
     return replace(sc, vehicle=replace(sc.vehicle, limits=limits_), seed=sc.seed * 1000 + spec.seed)
 
 
