@@ -262,3 +262,62 @@ async def test_the_mavsdk_backend_gives_a_stranger_claiming_the_autopilot_nothin
     stranger.close()
     assert counters["rx_wrong_address"] == 6 and counters["rx_detection_wrong_address"] == 3
     assert not any(isinstance(e, ev.ImageDetection) for e in got.events)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+async def test_a_pinned_autopilot_address_is_the_only_one_even_when_a_stranger_speaks_first(
+    backend: str,
+) -> None:
+    # issue 21: `companion demo` beside a PX4 SITL took the SITL (it spoke first on 14540).
+    plant, sitl = Peer(), Peer()
+    try:
+        cfg = replace(Config(), vehicle=replace(Config().vehicle, connect="udpin://127.0.0.1:0"))
+        b = make_backend(cfg, backend, cfg.vehicle.connect, None, None)
+        assert isinstance(b, LinkBackend)
+        b.pin_vehicle_peer(("127.0.0.1", plant.port))
+        got = Collected()
+        await b.start(got)
+        try:
+            port = port_of(b.vehicle)
+            sitl.send(heartbeat(sitl.mav), port)  # first, and then the pinned one
+            plant.send(heartbeat(plant.mav), port)
+            await got.until(ev.Heartbeat)
+            assert b.vehicle.peer == ("127.0.0.1", plant.port)
+            assert b.drops["rx_wrong_address"] == 1
+            assert sum(isinstance(e, ev.Heartbeat) for e in got.events) == 1
+        finally:
+            await b.close()
+    finally:
+        plant.close()
+        sitl.close()
+
+
+async def test_a_flight_is_never_taken_by_a_vehicle_already_sending_to_the_apps_port(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from flights import paper_config, short_turn
+    from mavlink_peer import free_udp_port
+
+    from companion.evaluation.flight import Flight, fly
+    from sim_bridge import Plant
+
+    app_port = free_udp_port()
+    sitl = Peer()
+    plant_start = Plant.start
+
+    async def start_after_the_sitl(plant: Plant, *args: Any, **kw: Any) -> None:
+        # A PX4 SITL on the app's port speaks first: its HEARTBEAT is in the app's socket
+        # before anything the plant sends (one queue), the order a SITL already running gives.
+        sitl.send(heartbeat(sitl.mav), app_port)
+        await plant_start(plant, *args, **kw)
+
+    monkeypatch.setattr(Plant, "start", start_after_the_sitl)
+    try:
+        flight = Flight(short_turn(12.0), paper_config(), "px4", lockstep=True, app_port=app_port)
+        result = await fly(flight)
+    finally:
+        sitl.close()
+    b = result.app.backend
+    assert b.vehicle.peer == ("127.0.0.1", result.plant.bound_port)
+    assert b.drops["rx_wrong_address"] >= 1
+    assert result.report["offboard_fraction"] > 0.9, result.report

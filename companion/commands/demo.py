@@ -13,7 +13,9 @@ SIGTERM stops the flight at once: no report, no verdict, exit 130 (EXIT_INTERRUP
 By default the plant runs in lockstep with the tracker (each 20 ms step waits for the setpoint
 that answers its state), so a run is deterministic and takes seconds; --speedup N runs the
 plant on the wall clock instead. Ports: the SITL defaults (app 14540, plant 14580) when free,
-else any free port; --port and --plant-port choose. The flight is companion.evaluation.flight's,
+else any free port; --port and --plant-port choose. The app takes the autopilot only at its
+plant's address (pinned before it listens), so a PX4 SITL already sending to 14540 is dropped
+(`rx_wrong_address`), whichever speaks first. The flight is companion.evaluation.flight's,
 the bounds companion.evaluation.bounds'.
 """
 

@@ -101,7 +101,11 @@ async def fly(flight: Flight, plant_hook: PlantHook | None = None) -> FlightResu
     app_port = flight.app_port
     if app_port == 0 and flight.backend == "mavsdk":
         app_port = _free_udp_port()  # MAVSDK cannot tell which port it bound
+    # The plant's address is known before the app listens: pinned, a vehicle already sending to
+    # the app's port (a PX4 SITL on 14540) is never taken for it, whichever speaks first.
+    plant_port = flight.plant_port or _free_udp_port()
     app = _make_app(flight, app_port)
+    app.backend.pin_vehicle_peer(("127.0.0.1", plant_port))
     loop = asyncio.get_running_loop()
     app_task = loop.create_task(app.run())
     started = loop.create_task(app.started.wait())
@@ -112,7 +116,7 @@ async def fly(flight: Flight, plant_hook: PlantHook | None = None) -> FlightResu
         raise RuntimeError("the app stopped before it started")
     if app_port == 0:
         app_port = app.backend.vehicle.transport.local_address[1]  # type: ignore[attr-defined]
-    plant = Plant(flight.scenario, _plant_config(flight, app_port))
+    plant = Plant(flight.scenario, _plant_config(replace(flight, plant_port=plant_port), app_port))
     log_dir = flight.log_dir
     await plant.start(trace_path=log_dir / TRACE_NAME if log_dir is not None else None)
     hook = loop.create_task(plant_hook(plant, app)) if plant_hook is not None else None

@@ -194,7 +194,10 @@ def fly_mavlink(spec: RunSpec, sc: Scenario, cfg: Config) -> dict[str, Any]:
     if spec.source != "estimator":
         raise ValueError("--plant mavlink flies the app, whose target source is its estimator")
     flight = Flight(sc, cfg, spec.autopilot, lockstep=True, answer_timeout_s=MAVLINK_ANSWER_TIMEOUT_S)
-    report = asyncio.run(fly_app(flight)).report
+    result = asyncio.run(fly_app(flight))
+    if result.cut_short:  # the app stopped before the scenario's end: no result to tabulate
+        raise RuntimeError(f"{sc.name}: the app stopped at t = {result.plant.clock.t_s:.2f} s")
+    report = result.report
     timeouts = report["wall"]["lockstep_timeouts"]
     if timeouts:  # the plant stepped without the app's answer: this run is not reproducible
         print(f"{sc.name} ({spec.autopilot}, {spec.law}): {timeouts} lockstep timeouts", file=sys.stderr)

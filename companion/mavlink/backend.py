@@ -161,6 +161,7 @@ class LinkBackend:
         self._vehicle_strangers = StrangerLog("vehicle", "autopilot's address")
         self._det_strangers = StrangerLog("detections", "pinned sender")
         self._peer_heartbeat_s = -math.inf
+        self.pinned_peer: Address = None  # pin_vehicle_peer: the only address the autopilot speaks from
         self.last_statustext = ""
         self._acks: dict[int, asyncio.Queue[int]] = {}
         self._tasks: set[asyncio.Task[Any]] = set()  # done ones leave (see _spawn)
@@ -172,8 +173,15 @@ class LinkBackend:
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
 
+    def pin_vehicle_peer(self, addr: Address) -> None:
+        """The autopilot is at this address and nowhere else (a udpin link: `companion demo`
+        knows its plant's): set before start(), no HEARTBEAT from elsewhere is ever taken."""
+        self.pinned_peer = addr
+
     async def _open_links(self) -> None:
         await self.vehicle.open()
+        if self.pinned_peer is not None:
+            self.vehicle.set_peer(self.pinned_peer)
         if self.det_link is not None:
             await self.det_link.open()
             if self.det_peer is not None:
@@ -207,7 +215,9 @@ class LinkBackend:
         (the autopilot restarted on a new port)."""
         now = time.monotonic()
         if addr != self.vehicle.peer:
-            if not heartbeat or now - self._peer_heartbeat_s <= self.cfg.tracker.link_timeout_s:
+            if self.pinned_peer is not None or not heartbeat:
+                return False
+            if now - self._peer_heartbeat_s <= self.cfg.tracker.link_timeout_s:
                 return False
             self.vehicle.set_peer(addr)
         if heartbeat:
