@@ -196,13 +196,52 @@ def test_report_check_accepts_a_run_within_the_paper_bounds() -> None:
     assert load_checker().problems(good_report(), 10.0, 5.0, math.pi / 12) == []
 
 
-def test_report_check_allows_the_demos_distance_slack_and_no_more() -> None:
+def test_report_check_allows_the_demos_distance_slack_and_no_more_when_strict() -> None:
     checker = load_checker()
     report = good_report()
     report["distance_m"]["min"] = 10.0 - 0.5 * checker.D_SLACK_M
-    assert checker.problems(report, 10.0, 5.0, math.pi / 12) == []
+    assert checker.problems(report, 10.0, 5.0, math.pi / 12, strict=True) == []
     report["distance_m"]["min"] = 10.0 - 1.5 * checker.D_SLACK_M
-    assert checker.problems(report, 10.0, 5.0, math.pi / 12) != []
+    assert checker.problems(report, 10.0, 5.0, math.pi / 12, strict=True) != []
+
+
+def test_report_check_passes_what_the_demo_passes_the_paper_bounds_a_warning(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # issue 21: `make docker-test` failed on a demo that exited 0, d in [9.923, 15.153] m: the
+    # calibrated plant no longer keeps the paper's bounds (README); the demo warns.
+    checker = load_checker()
+    report = good_report()
+    report["distance_m"] = {"min": 9.923, "max": 15.153}
+    assert checker.problems(report, 10.0, 5.0, math.pi / 12) == []
+    path = tmp_path / "report.json"
+    path.write_text(json.dumps(report))
+    assert checker.main([str(path)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: paper bound exceeded: distance in [9.923, 15.153] m" in err, err
+    assert checker.main([str(path), "--strict"]) == 1
+
+
+@pytest.mark.parametrize(
+    ("path", "value", "named"),
+    [
+        (("lost_events",), 1, "lost 1 time"),
+        (("offboard_fraction",), 0.2, "offboard"),
+        (("setpoint_rate_hz",), 1.0, "setpoint rate"),
+        (("distance_m", "max"), math.nan, "non-finite"),
+        (("distance_m", "min"), None, "lacks a number"),
+    ],
+)
+def test_report_check_fails_what_the_demos_exit_status_fails_or_nonsense(
+    path: tuple[str, ...], value: Any, named: str
+) -> None:
+    report = good_report()
+    parent: Any = report
+    for key in path[:-1]:
+        parent = parent[key]
+    parent[path[-1]] = value
+    found = load_checker().problems(report, 10.0, 5.0, math.pi / 12)
+    assert len(found) == 1 and named in found[0], found
 
 
 @pytest.mark.parametrize(
@@ -212,21 +251,21 @@ def test_report_check_allows_the_demos_distance_slack_and_no_more() -> None:
         (("distance_m", "max"), 15.5, "distance"),
         (("pointing_error_rad", "max_abs"), 0.3, "|e2|"),
         (("in_view_fraction",), 0.9, "in view"),
-        (("lost_events",), 1, "loss"),
-        (("offboard_fraction",), 0.2, "offboard"),
-        (("setpoint_rate_hz",), 1.0, "setpoint rate"),
-        (("distance_m", "max"), math.nan, "non-finite"),
-        (("distance_m", "min"), None, "lacks a number"),
     ],
 )
-def test_report_check_names_each_broken_bound(path: tuple[str, ...], value: Any, named: str) -> None:
+def test_report_check_names_each_paper_bound_exceeded_and_fails_on_it_when_strict(
+    path: tuple[str, ...], value: Any, named: str
+) -> None:
+    checker = load_checker()
     report = good_report()
     parent: Any = report
     for key in path[:-1]:
         parent = parent[key]
     parent[path[-1]] = value
-    found = load_checker().problems(report, 10.0, 5.0, math.pi / 12)
+    assert checker.problems(report, 10.0, 5.0, math.pi / 12) == []
+    found = checker.paper_bounds_exceeded(report, 10.0, 5.0, math.pi / 12)
     assert len(found) == 1 and named in found[0], found
+    assert checker.problems(report, 10.0, 5.0, math.pi / 12, strict=True) == found
 
 
 def test_report_check_exits_1_on_a_file_that_is_not_a_report(tmp_path: Path) -> None:
