@@ -31,6 +31,7 @@ from companion.telemetry import Telemetry
 log = logging.getLogger("companion")
 
 SHUTDOWN_TIMEOUT_S = 5.0  # the hold-mode request at shutdown gets this long, retries included
+SILENCE_HINT_S = 5.0  # no autopilot HEARTBEAT this long after the link opened: say what to check
 # MAV_SEVERITY (0 EMERGENCY, 1 ALERT, 2 CRITICAL, 3 ERROR, 4 WARNING, 5 NOTICE, 6 INFO, 7 DEBUG)
 # -> logging level: one table for the app's own notices (logged, and sent as STATUSTEXT with the
 # same severity) and for the autopilot's STATUSTEXT. logging has no NOTICE: INFO.
@@ -177,6 +178,31 @@ class App:
         if not ok:
             log.warning("gimbal: could not take control: %s", reason)
 
+    async def _hint_if_silent(self) -> None:
+        """After SILENCE_HINT_S without the autopilot's HEARTBEAT, once: what was heard and
+        what to check (issue 21: `waiting for the autopilot`, then silence for ever)."""
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(SILENCE_HINT_S):
+                await self.heartbeat_seen.wait()
+                return
+        vc = self.tracker.cfg.vehicle
+        c = self.backend.counters()
+        heard = c.get("vehicle_rx_messages", 0) + c.get("vehicle_rx_mavlink1", 0)
+        what = [f"heard {heard} message(s)" if heard else "heard nothing"]
+        if c.get("vehicle_rx_mavlink1", 0):
+            what.append(f"{c['vehicle_rx_mavlink1']} of them MAVLink 1 (dropped)")
+        if c.get("rx_filtered_source", 0):
+            what.append(f"{c['rx_filtered_source']} from other sysid/compid")
+        if c.get("rx_wrong_address", 0):
+            what.append(f"{c['rx_wrong_address']} from another address")
+        log.warning(
+            "no HEARTBEAT from the autopilot (sysid %d, compid %d) on %s after %.0f s (%s); check:"
+            " the port (PX4 SITL sends to 14540, ArduPilot SITL and MAVProxy to 14550), the"
+            " direction (udpin listens for the autopilot to send first, udpout sends to it, tcp"
+            " connects to its server), vehicle.sysid / vehicle.compid, and that it sends MAVLink 2",
+            vc.sysid, vc.compid, vc.connect, SILENCE_HINT_S, ", ".join(what),
+        )  # fmt: skip
+
     async def _timer(self) -> None:
         period = self.tracker.period_s
         while True:
@@ -295,6 +321,7 @@ class App:
             return 0
         self.started.set()
         timer = self._spawn(self._timer())
+        self._spawn(self._hint_if_silent())
         rc = 0
         try:
             if self.bringup is not None:

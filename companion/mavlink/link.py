@@ -11,6 +11,7 @@ unsigned, wrongly signed and replayed packets (rx_bad_signature).
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from typing import Any
 
@@ -24,6 +25,8 @@ MAVLINK2_MAGIC = 0xFD
 MAX_SOURCES = 32  # parsers kept per link; a flood of new addresses cannot exhaust memory
 
 OnMessage = Callable[[Any, Address], None]
+
+log = logging.getLogger("companion")
 
 
 class _Sink:
@@ -160,6 +163,13 @@ class MavlinkLink:
                 continue
             buf = msg.get_msgbuf()
             if not buf or buf[0] != MAVLINK2_MAGIC:
+                if not self.counters["rx_mavlink1"]:
+                    log.warning(
+                        "%s: MAVLink 1 %s from %s (sysid %d) dropped: the app reads MAVLink 2 only"
+                        " (pymavlink: set MAVLINK20=1 before importing it); counted as rx_mavlink1,"
+                        " said once", self.endpoint, msg.get_type(), _address(addr),
+                        msg.get_srcSystem(),
+                    )  # fmt: skip
                 self.counters["rx_mavlink1"] += 1
                 continue
             self.counters["rx_messages"] += 1
@@ -172,3 +182,7 @@ class MavlinkLink:
         if self.transport is not None:
             self.transport.close()
         self.closed = True
+
+
+def _address(addr: Address) -> str:
+    return f"{addr[0]}:{addr[1]}" if addr is not None else "the link"
