@@ -1,11 +1,13 @@
 """What the tracker asks the shell to do: setpoints, mode requests, notices, gimbal, telemetry.
 
 The tracker (companion.tracker) returns these; the asyncio shell (companion.app) carries them
-out through a backend (companion.mavlink). Plain frozen values, no behaviour.
+out through a backend (companion.mavlink). Plain frozen values, no behaviour (but Record
+saying its target for a person).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -82,6 +84,17 @@ class Record:
     vz: float
     yaw_rate: float
     engaged: bool
+    course_known: bool = True  # False: the target's course not yet known (flown as stopped)
+
+    def target_text(self, aligned: bool = False) -> str:
+        """The target for a person: d, e2 and v_t; `no target`; v_t while the course is not
+        yet known said so (the law is handed a stopped car then). aligned: fixed widths."""
+        if math.isnan(self.distance):
+            return "no target"
+        d, e2 = (f"{self.distance:5.1f}", f"{math.degrees(self.e2):+6.1f}") if aligned else (
+            f"{self.distance:.1f}", f"{math.degrees(self.e2):+.1f}")  # fmt: skip
+        v_t = f"{self.target_speed:4.1f}m/s" if aligned else f"{self.target_speed:.1f}m/s"
+        return f"d={d}m e2={e2}deg v_t={v_t if self.course_known else 'course not yet known'}"
 
 
 Action = Setpoint | RequestMode | Notice | GimbalTake | GimbalPoint | NamedValues | Record

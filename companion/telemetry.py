@@ -80,8 +80,7 @@ class Telemetry:
 
 def status_line(rec: Record, rate_hz: float) -> str:
     return (
-        f"{rec.mode:<11} t={rec.t_s:7.1f}s d={rec.distance:5.1f}m "
-        f"e2={math.degrees(rec.e2):+6.1f}deg v_t={rec.target_speed:4.1f}m/s "
+        f"{rec.mode:<11} t={rec.t_s:7.1f}s {rec.target_text(aligned=True)} "
         f"setpoints={rate_hz:4.0f}Hz{' engaged' if rec.engaged else ''}"
     )
 
@@ -96,7 +95,7 @@ def read_csv(path: Path) -> dict[str, list[float | str]]:
             v = row[c]
             if c == "mode":
                 out[c].append(v)
-            elif c == "engaged":
+            elif c in ("engaged", "course_known"):
                 out[c].append(1.0 if v == "True" else 0.0)
             else:
                 out[c].append(float(v))

@@ -33,6 +33,7 @@ class Step:
     own: OwnMotion
     target: TargetState | None
     look: TargetState | None
+    course_known: bool = True  # False: the estimator's course not yet valid, flown as a stopped car
 
 
 class ControlStep:
@@ -84,6 +85,7 @@ class ControlStep:
             self.controller.reset()  # (re)acquired: no shaping state from before the gap
         self.mode_before_step = mode
         target = est.target if est is not None else None
+        course_known = est is None or est.heading_valid
         if target is not None and est is not None and not est.heading_valid and self.controller.needs_course:
             target = replace(target, speed=0.0, yaw_rate=0.0)  # no course to follow yet
         goal = None
@@ -111,7 +113,7 @@ class ControlStep:
         vz = self._altitude_hold(height_m, mode)
         look = target if goal is None else self._search_look(goal, pose, search_, lp.t_s)
         sp = Setpoint(cmd.vx, cmd.vy, vz, cmd.yaw_rate, lp.time_boot_ms)
-        return Step(sp, own, target, look), out
+        return Step(sp, own, target, look, course_known or goal is not None), out
 
     def _law(
         self, own: OwnMotion, target: TargetState | None, est: Estimate | None, dt_s: float

@@ -68,6 +68,7 @@ def record(t_s: float, mode: str, pose: VehiclePose, step: Step, geo: Geometry, 
         vz=sp.vz,
         yaw_rate=sp.yaw_rate,
         engaged=engaged,
+        course_known=step.course_known,
     )
 
 
@@ -117,9 +118,8 @@ class StepReport:
             return f"{mode}: no control step yet"
         est = ", ".join(f"{k} {v}" for k, v in sorted(c.estimator.items()))
         return (
-            f"{mode} t={r.t_s:.1f}s d={r.distance:.1f}m e1={r.e1:+.2f}m "
-            f"e2={math.degrees(r.e2):+.1f}deg v_t={r.target_speed:.1f}m/s "
-            f"engaged={r.engaged} setpoints={c.setpoints} "
+            f"{mode} t={r.t_s:.1f}s {r.target_text()}{'' if math.isnan(r.e1) else f' e1={r.e1:+.2f}m'} "
+            f"engaged={str(r.engaged).lower()} setpoints={c.setpoints} "
             f"detections={c.detections} dropped={c.detections_dropped}"
             f" [{est}]"
         )

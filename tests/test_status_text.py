@@ -1,0 +1,42 @@
+"""The status line and the summary as a person reads them (issue 21): `no target` instead of
+`d=  nanm e2=  +nandeg`, `v_t=course not yet known` instead of the stopped car the law is
+handed while the estimator's course is not valid, `true`/`false` as TOML writes them."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from flights import paper_config, short_turn
+
+from companion.actions import Record
+from companion.evaluation.flight import Flight, fly
+from companion.telemetry import read_csv, status_line
+
+NAN = math.nan
+
+
+def record(distance: float, course_known: bool = True, speed: float = 5.0) -> Record:
+    target = (NAN,) * 5 if math.isnan(distance) else (20.0, 0.0, 0.0, speed, 0.0)
+    geo = (distance, 10.0 - distance, 0.002, 0.0, 0.0)
+    return Record(3.4, "TRACK", 0.0, 0.0, -10.0, 0.0, *target, *geo, 0.0, 0.0, 0.0, 0.0, True, course_known)
+
+
+def test_no_target_is_said_not_nan() -> None:
+    line = status_line(record(NAN), 50.0)
+    assert "no target" in line and "nan" not in line, line
+
+
+def test_a_course_not_yet_known_is_said_not_a_stopped_car() -> None:
+    assert "v_t=course not yet known" in status_line(record(23.6, False, 0.0), 50.0)
+    assert "d= 23.6m e2=  +0.1deg v_t= 5.0m/s" in status_line(record(23.6), 50.0)
+
+
+async def test_a_flight_records_when_its_course_became_known_and_says_true(tmp_path: Path) -> None:
+    result = await fly(Flight(short_turn(6.0), paper_config(), "px4", lockstep=True, log_dir=tmp_path))
+    csv = read_csv(tmp_path / "controller.csv")
+    known = [k for k, d in zip(csv["course_known"], csv["distance"], strict=True) if not math.isnan(d)]
+    # From acquisition the course is first unknown (the law flies a stopped car), then known.
+    assert known[0] == 0.0 and known[-1] == 1.0, known[:5]
+    summary = result.app.tracker.summary()
+    assert "engaged=true" in summary and "nan" not in summary and "True" not in summary, summary
