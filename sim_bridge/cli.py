@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import gc
+import importlib.metadata
 import json
 import math
 import signal
@@ -35,11 +36,19 @@ EXIT_USAGE = 2
 EXIT_RUNTIME = 1
 
 
+def _version() -> str:
+    try:
+        return importlib.metadata.version("companion-tracker")  # the distribution that ships it
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="sim-bridge",
         description="MAVLink 2 loopback plant: a PX4 or ArduPilot multicopter, camera, gimbal and target.",
     )
+    p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     p.add_argument("--scenario", required=True, metavar="NAME|FILE", help="scenario TOML or its name")
     p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
     p.add_argument(

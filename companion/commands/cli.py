@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.metadata
 import sys
 from collections.abc import Sequence
 
@@ -19,6 +20,14 @@ SUBCOMMANDS = {
 }
 
 
+def version() -> str:
+    """The installed distribution's version (pyproject.toml's), or "unknown" from a bare tree."""
+    try:
+        return importlib.metadata.version("companion-tracker")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The parser of every subcommand, or of ``only`` one: importing them all pulls in the
     plant, matplotlib and the solver, seconds on a Raspberry Pi before `companion run` starts."""
@@ -26,6 +35,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
         prog="companion",
         description="Track a moving ground target through MAVLink offboard control (Xin & Fang 2011).",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module in SUBCOMMANDS.items():
         if only is None or name == only:
