@@ -23,7 +23,7 @@ from companion.errors import UsageError
 from companion.estimation.estimator import MODELS
 from companion.signing_key import load_key
 from companion.values import CameraConfig
-from strict_toml import Table, TomlError
+from strict_toml import Table, TomlError, did_you_mean, toml_text
 
 AUTOPILOTS = ("auto", "px4", "ardupilot")
 LAWS = NAMES  # companion.control: the paper's law and the baselines
@@ -306,7 +306,8 @@ def _angle(t: Table, e: Entry, where: str) -> float:
     if t.has(key_rad) and t.has(key_deg):
         value = t.data[key_deg]
         raise UsageError(
-            f"{where}: {t.key_path(key_deg)} = {value!r}: expected only one of {key_rad} and {key_deg}"
+            f"{where}: {t.key_path(key_deg)} = {toml_text(value)}: expected only one of {key_rad}"
+            f" and {key_deg}"
         )
     t.allow(key_rad)
     t.allow(key_deg)
@@ -322,7 +323,8 @@ def _peer(t: Table, e: Entry, where: str) -> str:
             parse_peer(v)
         except ValueError:
             raise UsageError(
-                f'{where}: {t.key_path(e.name)} = {v!r}: expected "" or "host:port" (e.g. "127.0.0.1:14601")'
+                f'{where}: {t.key_path(e.name)} = {toml_text(v)}: expected "" or "host:port"'
+                ' (e.g. "127.0.0.1:14601")'
             ) from None
     return v
 
@@ -383,12 +385,14 @@ def _usage(e: TomlError, where: str) -> UsageError:
     if e.allowed.kind == "table":
         return UsageError(f"{where}: [{e.path}] must be a table")
     if e.problem == "unknown":
-        section = e.path.split(".")[0]
-        expected = f"no such key (see configs/default.toml); [{section}] has {', '.join(e.known)}"
-    else:
-        a = e.allowed
-        expected = allowed_text(a.kind, a.lo, a.hi, a.choices)
-    return UsageError(f"{where}: {e.path} = {e.value!r}: expected {expected}")
+        section, key = e.path.split(".")[0], e.path.split(".")[-1]
+        return UsageError(
+            f"{where}: {e.path} = {toml_text(e.value)}: no such key{did_you_mean(key, e.known)}"
+            f" (see configs/default.toml); [{section}] has {', '.join(e.known)}"
+        )
+    a = e.allowed
+    expected = allowed_text(a.kind, a.lo, a.hi, a.choices)
+    return UsageError(f"{where}: {e.path} = {toml_text(e.value)}: expected {expected}")
 
 
 def _section(data: dict[str, Any], section: str, where: str) -> dict[str, Any]:
@@ -403,7 +407,10 @@ def parse_config(data: dict[str, Any], where: str = "config") -> Config:
     """Build a Config from a parsed TOML document; raises UsageError naming the bad key."""
     unknown = sorted(set(data) - set(SECTIONS))
     if unknown:
-        raise UsageError(f"{where}: [{unknown[0]}]: unknown section, expected one of {', '.join(SECTIONS)}")
+        raise UsageError(
+            f"{where}: [{unknown[0]}]: unknown section{did_you_mean(unknown[0], SECTIONS)}"
+            f" (expected one of {', '.join(SECTIONS)})"
+        )
     values: dict[tuple[str, str], Any] = {}
     try:
         for section in SECTIONS:

@@ -16,7 +16,7 @@ from typing import Any
 from sim_bridge.models.camera import CAMERA_SOURCES, Camera
 from sim_bridge.models.target import Segment, TargetModel
 from sim_bridge.models.vehicle import AirframeLimits, Vehicle, VehicleState
-from strict_toml import Table, TomlError
+from strict_toml import Table, TomlError, did_you_mean, toml_text
 
 EVENT_KINDS = ("link_drop", "pilot_takeover", "plant_freeze", "target_jump")
 
@@ -90,7 +90,7 @@ def _describe(e: TomlError) -> str:
     """A TomlError in this file's words: the key's path, then what is wrong with it."""
     a, v = e.allowed, e.value
     if e.problem == "unknown":
-        return f"{e.path}: unknown key"
+        return f"{e.path}: unknown key{did_you_mean(e.path.split('.')[-1], e.known)}"
     if a.kind in ("table", "tables"):
         if e.problem == "missing":
             return f"{e.path}: missing table"
@@ -99,10 +99,10 @@ def _describe(e: TomlError) -> str:
     if e.problem == "missing":
         return f"{e.path}: missing ({what} is required)"
     if e.problem == "type":
-        return f"{e.path}: {v!r} is not {what}"
+        return f"{e.path}: {toml_text(v)} is not {what}"
     if a.choices:
-        return f"{e.path}: {v!r} is not one of {', '.join(a.choices)}"
-    return f"{e.path}: {v!r} is out of range [{a.lo}, {a.hi}]"
+        return f"{e.path}: {toml_text(v)} is not one of {', '.join(a.choices)}"
+    return f"{e.path}: {toml_text(v)} is out of range [{a.lo}, {a.hi}]"
 
 
 def _vehicle(top: Table) -> VehicleStart:
@@ -248,8 +248,21 @@ def scenario_dirs() -> list[Path]:
     return dirs
 
 
+def scenario_names() -> list[str]:
+    """Every name find_scenario knows: ``sudden-turn``, and ``suite/zigzag`` for a scenario one
+    folder down (the first of each name, in scenario_dirs() order)."""
+    names: list[str] = []
+    for d in scenario_dirs():
+        if not d.is_dir():
+            continue
+        found = [p.stem for p in d.glob("*.toml")] + [f"{p.parent.name}/{p.stem}" for p in d.glob("*/*.toml")]
+        names += [n for n in sorted(found) if n not in names]
+    return names
+
+
 def find_scenario(name_or_path: str) -> Path:
-    """A scenario file by path, or by name (``sudden-turn``) in scenario_dirs()."""
+    """A scenario file by path, or by name in scenario_dirs(): ``sudden-turn``, ``suite/zigzag``,
+    or ``zigzag`` where one folder down holds the only one of that name."""
     direct = Path(name_or_path)
     if direct.is_file():
         return direct
@@ -258,8 +271,18 @@ def find_scenario(name_or_path: str) -> Path:
         candidate = d / f"{stem}.toml"
         if candidate.is_file():
             return candidate
-    where = ", ".join(str(d) for d in scenario_dirs())
-    raise ScenarioError(f"scenario {name_or_path!r}: no such file, nor a {stem}.toml in {where}")
+    below = [p for d in scenario_dirs() if d.is_dir() for p in sorted(d.glob(f"*/{stem}.toml"))]
+    if len({f"{p.parent.name}/{p.stem}" for p in below}) == 1:
+        return below[0]
+    names = scenario_names()
+    if below:
+        which = ", ".join(sorted({f"{p.parent.name}/{p.stem}" for p in below}))
+        raise ScenarioError(f"scenario {name_or_path!r}: more than one, say which: {which}")
+    hint = did_you_mean(stem, names + [n.split("/")[-1] for n in names])
+    raise ScenarioError(
+        f"scenario {name_or_path!r}: no such file, nor a scenario of that name{hint}"
+        f" (names: {', '.join(names)})"
+    )
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -9,11 +9,35 @@ and sim_bridge's scenarios word it differently). Standard library only: both pac
 
 from __future__ import annotations
 
+import difflib
+import json
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["MISSING", "Allowed", "Table", "TomlError"]
+__all__ = ["MISSING", "Allowed", "Table", "TomlError", "did_you_mean", "toml_text"]
+
+
+def toml_text(value: Any) -> str:
+    """A value as TOML writes it, for messages: true / false, "text", [1, 2], 1.5, nan."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)
+    if isinstance(value, float) and not math.isfinite(value):
+        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(toml_text(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {toml_text(v)}" for k, v in value.items()) + "}"
+    return repr(value)
+
+
+def did_you_mean(name: str, known: Iterable[str]) -> str:
+    """'; did you mean `x`?' for the closest known name, or "" when none is close."""
+    close = difflib.get_close_matches(name, list(known), n=1, cutoff=0.6)
+    return f"; did you mean `{close[0]}`?" if close else ""
 
 
 class _Missing:

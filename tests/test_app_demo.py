@@ -70,4 +70,20 @@ def test_scenarios_are_found_by_name_in_the_env_dirs_then_the_repo(
     assert find_scenario("mine") == tmp_path / "mine.toml"
     assert find_scenario("straight") == ROOT / "scenarios" / "straight.toml"
     assert cli.main(["demo", "--scenario", "no-such-scenario"]) == 2
-    assert "no such file, nor a no-such-scenario.toml in" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "no such file, nor a scenario of that name (names: " in err and err.count("\n") == 1, err
+    assert "mine, " in err and "suite/zigzag" in err and "sudden-turn" in err, err
+
+
+def test_a_scenario_one_folder_down_is_found_by_its_name_and_a_typo_gets_the_closest(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # issue 21: `--scenario zigzag` failed where `suite/zigzag` worked, and listed no names.
+    assert (
+        find_scenario("zigzag")
+        == find_scenario("suite/zigzag")
+        == ROOT / "scenarios" / "suite" / "zigzag.toml"
+    )
+    assert cli.main(["demo", "--scenario", "zigzg"]) == 2
+    err = capsys.readouterr().err
+    assert "did you mean `zigzag`?" in err and err.count("\n") == 1, err

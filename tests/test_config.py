@@ -39,22 +39,25 @@ def test_degrees_are_converted_to_radians() -> None:
 @pytest.mark.parametrize(
     ("data", "needle"),
     [
-        ({"tracker": {"setpoint_hz": 50}}, "tracker.setpoint_hz = 50: expected no such key"),
+        (
+            {"tracker": {"setpoint_hz": 50}},
+            "tracker.setpoint_hz = 50: no such key; did you mean `setpoint_rate_hz`?",
+        ),
         (
             {"tracker": {"setpoint_rate_hz": 1.0}},
             "setpoint_rate_hz = 1.0: expected a number in [2, 500]",
         ),
-        ({"tracker": {"setpoint_rate_hz": "fast"}}, "tracker.setpoint_rate_hz = 'fast'"),
+        ({"tracker": {"setpoint_rate_hz": "fast"}}, 'tracker.setpoint_rate_hz = "fast"'),
         ({"tracker": {"gimbal": "auto"}}, 'expected one of "fixed", "track"'),
         ({"vehicle": {"sysid": 0}}, "vehicle.sysid = 0: expected an integer in [1, 255]"),
-        ({"vehicle": {"sysid": True}}, "vehicle.sysid = True"),
+        ({"vehicle": {"sysid": True}}, "vehicle.sysid = true: expected an integer"),
         ({"law": {"R": math.nan}}, "law.R = nan"),
         ({"law": {"theta_max_rad": 0.2, "theta_max_deg": 10}}, "only one of theta_max_rad and theta_max_deg"),
         ({"camera": {"compids": []}}, "camera.compids = []: expected a list of integers"),
-        ({"cameras": {}}, "[cameras]: unknown section"),
+        ({"cameras": {}}, "[cameras]: unknown section; did you mean `camera`?"),
         ({"tracker": 3}, "[tracker] must be a table"),
-        ({"detections": {"peer": "localhost"}}, "detections.peer = 'localhost': expected \"\" or"),
-        ({"detections": {"peer": "10.0.0.2:0"}}, "detections.peer = '10.0.0.2:0'"),
+        ({"detections": {"peer": "localhost"}}, 'detections.peer = "localhost": expected "" or'),
+        ({"detections": {"peer": "10.0.0.2:0"}}, 'detections.peer = "10.0.0.2:0"'),
         ({"detections": {"max_target_speed_m_s": 0.5}}, "max_target_speed_m_s = 0.5: expected a number in"),
         ({"detections": {"max_range_m": -1}}, "detections.max_range_m = -1.0"),
     ],
@@ -113,5 +116,7 @@ def test_the_predictive_laws_view_keys_can_be_set() -> None:
 
 def test_psc_jerk_xy_is_keyed_by_its_field_name_with_the_unit() -> None:
     assert parse_config({"predictive": {"psc_jerk_xy_m_s3": 8.0}}).predictive.psc_jerk_xy_m_s3 == 8.0
-    with pytest.raises(UsageError, match=r"predictive\.psc_jerk_xy = 8\.0: expected no such key"):
+    with pytest.raises(
+        UsageError, match=r"predictive\.psc_jerk_xy = 8\.0: no such key; did you mean `psc_jerk_xy_m_s3`\?"
+    ):
         parse_config({"predictive": {"psc_jerk_xy": 8.0}})
