@@ -99,6 +99,8 @@ class App:
         self.closing = False
         self.link_failure: str | None = None  # the vehicle link ended for good: run() raises it
         self.interrupted_by: str | None = None  # the signal that stopped the app (SIGINT, SIGTERM)
+        self.hold_result: tuple[bool, str] | None = None  # the shutdown's hold request: (acked, why not)
+        self.bringup_stage = ""  # where --arm --takeoff is (said if it is cut short)
 
     # ---- events --------------------------------------------------------------------
 
@@ -169,6 +171,8 @@ class App:
         if flavour is None:
             return False
         ok, reason = await self.backend.set_mode(flavour, kind)
+        if self.closing and kind == "hold":
+            self.hold_result = (ok, reason)
         if not ok and not self.closing:
             self._tell(ev.CommandFailed(kind, reason))
         return ok
@@ -231,10 +235,12 @@ class App:
     async def _bringup(self, b: Bringup) -> None:
         t = self.tracker
         self._tell(ev.BringupStarted())
+        self.bringup_stage = "waiting for the autopilot"
         await asyncio.wait_for(self.heartbeat_seen.wait(), b.timeout_s)
         flavour = self._flavour()
         assert flavour is not None  # set by the first heartbeat
         log.info("bring-up: waiting until %s can arm", flavour.name)
+        self.bringup_stage = "before arming"
         await self._wait_for("HOME_POSITION", lambda: t.home is not None, b.timeout_s)
         try:
             await self._wait_for(
@@ -255,12 +261,14 @@ class App:
                 if not self._offboard():
                     log.warning("bring-up: GUIDED not confirmed (%s), retrying", reason or "reverted")
                     continue
+            self.bringup_stage = "arming"
             ok, reason = await self.backend.arm()
             if not ok:
                 log.warning("bring-up: arming refused: %s (attempt %d)", reason, attempt + 1)
                 await asyncio.sleep(1.0)  # let the autopilot's state settle before asking again
                 continue
             assert t.home is not None
+            self.bringup_stage = f"armed, taking off to {b.height_m:g} m"
             ok, reason = await self.backend.takeoff(flavour, b.height_m, t.home.alt_m)
             if ok:
                 break
@@ -271,6 +279,7 @@ class App:
             "takeoff height", lambda: (self.height_m or 0.0) >= 0.9 * b.height_m, b.timeout_s
         )
         log.info("bring-up: at %.1f m; tracking", self.height_m or 0.0)
+        self.bringup_stage = ""
         self._tell(ev.BringupDone())
 
     # ---- run -----------------------------------------------------------------------
@@ -278,6 +287,28 @@ class App:
     def _on_signal(self, sig: signal.Signals) -> None:
         self.interrupted_by = sig.name
         self.stop.set()
+
+    def _say_safe_stop(self, hold_requested: bool) -> None:
+        """At shutdown, whether the vehicle was handed back: the hold mode asked and answered
+        (PX4 Hold, ArduCopter BRAKE), refused, unanswered, or not needed."""
+        ap = self.tracker.modes.autopilot
+        hold = ap.hold_mode if ap is not None else "the hold mode"
+        if not hold_requested:
+            if self.tracker.engaged:
+                log.warning("safe stop: %s not requested (the link is gone): take the vehicle back", hold)
+            else:
+                log.info("safe stop: the app was not in command; no mode change")
+        elif self.hold_result is None:
+            log.warning(
+                "safe stop: %s requested, no answer within %.0f s: take the vehicle back (RC or GCS)",
+                hold, SHUTDOWN_TIMEOUT_S,
+            )  # fmt: skip
+        elif self.hold_result[0]:
+            log.info("safe stop: %s requested and acknowledged", hold)
+        else:
+            log.warning(
+                "safe stop: %s refused (%s): take the vehicle back (RC or GCS)", hold, self.hold_result[1]
+            )
 
     async def _start_backend(self) -> bool:
         """Open the links; False if a stop came first (the opening is then cancelled)."""
@@ -332,15 +363,24 @@ class App:
                     log.error("bring-up failed: %s", bring.exception())
                     rc = 1
                     self.stop.set()
+                elif not bring.done() and self.bringup_stage:
+                    height = f", at {self.height_m:.1f} m" if self.height_m is not None else ""
+                    log.warning(
+                        "bring-up cut short by %s (%s%s)",
+                        self.interrupted_by or "a stop", self.bringup_stage, height,
+                    )  # fmt: skip
             await self.stop.wait()
         finally:
             self.closing = True
             timer.cancel()
-            self.execute(self.tracker.shutdown(), time.monotonic())
+            last = self.tracker.shutdown()
+            self.execute(last, time.monotonic())
+            hold_asked = any(isinstance(a, act.RequestMode) and a.kind == "hold" for a in last)
             holds = [t for t in self._mode_tasks if not t.done()]
             if holds and self.link_failure is None:  # nobody can answer on a dead link
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(asyncio.gather(*holds), SHUTDOWN_TIMEOUT_S)
+            self._say_safe_stop(hold_asked and self.link_failure is None)
             for task in list(self._tasks):
                 task.cancel()
             for task in list(self._tasks):

@@ -32,6 +32,8 @@ async def test_ctrl_c_during_the_demo_ends_it_at_once_with_130_and_says_interrup
     assert "demo interrupted (SIGINT)" in err, err
     assert "Traceback" not in err and "Exception" not in err, err
     assert "lost" not in err and out == "", err
+    # The safe stop confirmed: the hold mode asked for and acknowledged by the plant.
+    assert "safe stop: AUTO.LOITER requested and acknowledged" in err, err
     assert took_s < 10.0, took_s
 
 
@@ -66,3 +68,35 @@ async def test_sim_bridge_stopped_by_a_signal_writes_its_report(
     assert report["stopped_by"] == summary["stopped_by"] == sig.name
     assert 0.0 <= report["duration_s"] < 600.0
     assert trace_path.read_text(encoding="utf-8").startswith("t_s")
+
+
+async def test_ctrl_c_during_arm_and_takeoff_says_the_bring_up_was_cut_short() -> None:
+    from mavlink_peer import free_udp_port
+
+    app_port, plant_port = free_udp_port(), free_udp_port()
+    bin_ = Path(sys.executable).parent
+    plant = await Proc.start(
+        str(bin_ / "sim-bridge"), "--scenario", "sudden-turn", "--listen", f"udp:127.0.0.1:{plant_port}",
+        "--out", f"127.0.0.1:{app_port}", "--duration", "600",
+    )  # fmt: skip
+    app = await Proc.start(
+        str(bin_ / "companion"),
+        "run",
+        "--connect",
+        f"udpin://127.0.0.1:{app_port}",
+        "--arm",
+        "--takeoff",
+        "10",
+    )
+    try:
+        await app.wait_line("bring-up: waiting until px4 can arm")
+        app.proc.send_signal(signal.SIGINT)
+        rc, _, err = await app.finish(30.0)
+        plant.proc.send_signal(signal.SIGTERM)
+        await plant.finish(30.0)
+    finally:
+        await app.kill()
+        await plant.kill()
+    assert rc == 0, err
+    assert "bring-up cut short by SIGINT (" in err, err
+    assert "safe stop: the app was not in command; no mode change" in err, err
