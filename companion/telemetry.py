@@ -3,12 +3,14 @@
 The .tlog of all MAVLink is written by the links (companion.mavlink.tlog); this module writes
 `controller.csv` (one row per control step: tracker.Record's fields) next to it, and on a
 terminal redraws one status line (mode, d, e2, target speed, setpoint rate) a few times a
-second of wall time.
+second of wall time; without a terminal (Docker, systemd, a pipe) the same line is logged
+every STATUS_LOG_PERIOD_S of wall time instead.
 """
 
 from __future__ import annotations
 
 import csv
+import logging
 import math
 import operator
 import sys
@@ -22,6 +24,9 @@ from companion.actions import Record
 CSV_NAME = "controller.csv"
 TLOG_NAME = "mavlink.tlog"
 STATUS_PERIOD_S = 0.25
+STATUS_LOG_PERIOD_S = 10.0  # without a terminal: the status line logged this often (wall s)
+
+log = logging.getLogger("companion")
 CSV_COLUMNS = tuple(f.name for f in fields(Record))
 # One CSV row per control step: plain attribute reads (dataclasses.astuple deep-copies each field).
 _ROW = operator.attrgetter(*CSV_COLUMNS)
@@ -48,6 +53,8 @@ class Telemetry:
     def __init__(self, log_dir: Path | None, live: bool | None = None, stream: TextIO | None = None):
         self.stream = stream or sys.stderr
         self.live = self.stream.isatty() if live is None else live
+        # Not asked either way and no terminal (Docker, systemd): the status as a log line.
+        self.log_status = live is None and not self.live
         self.rate = SetpointRate()
         self._last_status_wall_s = -math.inf
         self._csv_file: TextIO | None = None
@@ -65,6 +72,9 @@ class Telemetry:
             self._last_status_wall_s = wall_s
             self.stream.write("\r" + status_line(rec, self.rate.hz(wall_s)) + "\x1b[K")
             self.stream.flush()
+        elif self.log_status and wall_s - self._last_status_wall_s >= STATUS_LOG_PERIOD_S:
+            self._last_status_wall_s = wall_s
+            log.info("status: %s", status_line(rec, self.rate.hz(wall_s)))
 
     def clear_line(self) -> None:
         """Before a log line on a terminal: leave the status line."""

@@ -4,14 +4,17 @@ handed while the estimator's course is not valid, `true`/`false` as TOML writes 
 
 from __future__ import annotations
 
+import io
+import logging
 import math
 from pathlib import Path
 
+import pytest
 from flights import paper_config, short_turn
 
 from companion.actions import Record
 from companion.evaluation.flight import Flight, fly
-from companion.telemetry import read_csv, status_line
+from companion.telemetry import STATUS_LOG_PERIOD_S, Telemetry, read_csv, status_line
 
 NAN = math.nan
 
@@ -40,3 +43,16 @@ async def test_a_flight_records_when_its_course_became_known_and_says_true(tmp_p
     assert known[0] == 0.0 and known[-1] == 1.0, known[:5]
     summary = result.app.tracker.summary()
     assert "engaged=true" in summary and "nan" not in summary and "True" not in summary, summary
+
+
+def test_without_a_terminal_the_status_is_logged_every_ten_seconds(caplog: pytest.LogCaptureFixture) -> None:
+    # issue 21: in Docker or under systemd there was no periodic status at all.
+    piped = Telemetry(None, None, io.StringIO())  # live not asked, not a terminal
+    asked_off = Telemetry(None, False, io.StringIO())  # a flight in a test: nothing
+    with caplog.at_level(logging.INFO, logger="companion"):
+        for wall_s in (0.0, 5.0, 10.1, 15.0, 20.2):
+            piped.record(record(23.6), wall_s)
+            asked_off.record(record(23.6), wall_s)
+    lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("status: ")]
+    assert len(lines) == 3 == round(20.2 // STATUS_LOG_PERIOD_S) + 1, lines
+    assert lines[0].startswith("status: TRACK       t=    3.4s d= 23.6m"), lines
