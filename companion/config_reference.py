@@ -27,7 +27,8 @@ COMMAND = "python -m companion.config_reference --write"
 TOML_HEADER = f"""\
 # companion: every configuration key, its meaning, unit, range and default.
 # All keys are optional; this file sets each to its default. Unknown keys are errors.
-# Angles may be given in radians (name_rad) or degrees (name_deg), not both.
+# The angles shown as name_deg (or name_rad) may be given in either unit, not both;
+# the camera's angles (hfov_deg, tilt_deg, ...) in degrees only.
 # Written from the declarations in companion/ by `{COMMAND}`:
 # do not edit by hand.
 """

@@ -50,7 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     p.add_argument("--scenario", required=True, metavar="NAME|FILE", help="scenario TOML or its name")
-    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                   help="which autopilot the plant stands in for (default px4)")  # fmt: skip
     p.add_argument(
         "--listen",
         metavar="URL",

@@ -55,6 +55,7 @@ def test_degrees_are_converted_to_radians() -> None:
         ({"law": {"theta_max_rad": 0.2, "theta_max_deg": 10}}, "only one of theta_max_rad and theta_max_deg"),
         ({"camera": {"compids": []}}, "camera.compids = []: expected a list of integers"),
         ({"cameras": {}}, "[cameras]: unknown section; did you mean `camera`?"),
+        ({"camera": {"hfov_rad": 1.0}}, "camera.hfov_rad = 1.0: no such key; did you mean `hfov_deg`?"),
         ({"tracker": 3}, "[tracker] must be a table"),
         ({"detections": {"peer": "localhost"}}, 'detections.peer = "localhost": expected "" or'),
         ({"detections": {"peer": "10.0.0.2:0"}}, 'detections.peer = "10.0.0.2:0"'),

@@ -123,7 +123,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p = sub.add_parser("demo", help="fly a scenario: plant and tracker in one process over UDP")
     p.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="NAME|FILE",
                    help=f"scenario name or file (default {DEFAULT_SCENARIO})")  # fmt: skip
-    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                   help="the plant's flavour, and the app's (default px4)")  # fmt: skip
     p.add_argument("--speedup", type=float, metavar="N",
                    help="run the plant at N x wall time (default: lockstep, as fast as the "
                         "tracker answers; mavsdk backend: 2)")  # fmt: skip

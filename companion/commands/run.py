@@ -70,7 +70,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p = sub.add_parser("run", help="track a target over MAVLink (offboard body velocity)")
     p.add_argument("--connect", metavar="URL", help="vehicle link, e.g. udpin://0.0.0.0:14540")
     p.add_argument("--detections", metavar="URL", help="a second MAVLink endpoint for detections")
-    p.add_argument("--autopilot", choices=("px4", "ardupilot"), help="skip flavour detection")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"),
+                   help="the flavour (default: vehicle.autopilot, auto: by HEARTBEAT)")  # fmt: skip
     p.add_argument("--engage", action="store_true", help="switch to OFFBOARD/GUIDED when tracking")
     p.add_argument("--arm", action="store_true", help="SITL: arm (with --takeoff)")
     p.add_argument("--takeoff", type=float, metavar="ALT", help="SITL: take off to ALT m, then track")
