@@ -31,6 +31,9 @@ from companion.telemetry import Telemetry
 log = logging.getLogger("companion")
 
 SHUTDOWN_TIMEOUT_S = 5.0  # the hold-mode request at shutdown gets this long, retries included
+# Counted but not errors: messages for other components (a GCS, a camera on the vehicle link),
+# from another address (a router and the SITL both sending), of ids outside the dialect.
+IGNORED = ("rx_filtered_source", "rx_wrong_address", "vehicle_rx_unknown", "rx_detection_wrong_address")
 SILENCE_HINT_S = 5.0  # no autopilot HEARTBEAT this long after the link opened: say what to check
 # MAV_SEVERITY (0 EMERGENCY, 1 ALERT, 2 CRITICAL, 3 ERROR, 4 WARNING, 5 NOTICE, 6 INFO, 7 DEBUG)
 # -> logging level: one table for the app's own notices (logged, and sent as STATUSTEXT with the
@@ -388,7 +391,12 @@ class App:
                     await task
             log.info("%s", self.tracker.summary())
             counters = self.backend.counters() | self.tracker.counter_values()
-            log.info("counters: %s", ", ".join(f"{k}={v}" for k, v in counters.items() if v))
+            log.info(
+                "counters: %s", ", ".join(f"{k}={v}" for k, v in counters.items() if v and k not in IGNORED)
+            )
+            ignored = ", ".join(f"{k}={counters[k]}" for k in IGNORED if counters.get(k))
+            if ignored:
+                log.info("ignored, as on any shared link (not errors; docs/troubleshooting.md): %s", ignored)
             await self.backend.close()  # first: a message still arriving would be written after close
             self.telemetry.close()
             self._remove_signal_handlers(loop)

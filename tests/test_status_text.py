@@ -56,3 +56,16 @@ def test_without_a_terminal_the_status_is_logged_every_ten_seconds(caplog: pytes
     lines = [r.getMessage() for r in caplog.records if r.getMessage().startswith("status: ")]
     assert len(lines) == 3 == round(20.2 // STATUS_LOG_PERIOD_S) + 1, lines
     assert lines[0].startswith("status: TRACK       t=    3.4s d= 23.6m"), lines
+
+
+async def test_the_counters_at_exit_keep_what_is_ignored_apart_from_what_went_wrong(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    # issue 21: a clean run's `rx_wrong_address=1, rx_filtered_source=122` read like errors.
+    with caplog.at_level(logging.INFO, logger="companion"):
+        await fly(Flight(short_turn(3.0), paper_config(), "px4", lockstep=True))
+    lines = [r.getMessage() for r in caplog.records]
+    counters = next(m for m in lines if m.startswith("counters: "))
+    ignored = next(m for m in lines if m.startswith("ignored, as on any shared link (not errors"))
+    assert "rx_filtered_source=" in ignored and "rx_filtered_source" not in counters, (counters, ignored)
+    assert "vehicle_rx_messages=" in counters, counters
