@@ -67,7 +67,7 @@ def test_the_approach_needs_the_command_saturation_the_paper_leaves_out(turn):
     assert max(trace.cmd_speed) == pytest.approx(12.0)  # LimitParams.max_speed_m_s, not 15 m/s
 
 
-@pytest.mark.parametrize("case", ["straight", "turn"])
+@pytest.mark.parametrize("case", ["straight", "turn", "sudden-turn"])  # the turn by its scenario's name too
 def test_companion_paper_writes_four_figures_and_exits_0_when_the_claims_hold(case, tmp_path, capsys):
     assert cli.main(["paper", "--case", case, "--out", str(tmp_path)]) == 0
     assert "paper's claims      hold" in capsys.readouterr().out

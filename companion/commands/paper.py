@@ -11,6 +11,7 @@ from companion.evaluation import figures, paper
 from sim_bridge.scenario import find_scenario, load_scenario
 
 CASES = {"straight": "straight", "turn": "sudden-turn"}
+ALIASES = {"sudden-turn": "turn"}  # the case by its scenario's name, as `companion demo` calls it
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -20,7 +21,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description="Fly the law on sim_bridge's plant models with perfect target knowledge "
         "(Xin & Fang 2011, section 4) and write figures like the paper's Figs. 5-10.",
     )
-    p.add_argument("--case", choices=sorted(CASES), default="turn", help="paper case (default: turn)")
+    p.add_argument("--case", choices=sorted([*CASES, *ALIASES]), default="turn",
+                   help="paper case: straight, or turn (scenario sudden-turn; default: turn)")  # fmt: skip
     p.add_argument("--out", type=Path, default=Path("out/paper"), help="figure folder")
     p.set_defaults(func=run)
 
@@ -38,6 +40,7 @@ def claims_hold(case: str, m: paper.PaperMetrics, R_m: float, R_max_m: float) ->
 
 
 def run(args: argparse.Namespace) -> int:
+    args.case = ALIASES.get(args.case, args.case)
     scenario = load_scenario(find_scenario(CASES[args.case]))
     params = law.LawParams(R=scenario.R)
     trace = paper.run(scenario, params)
