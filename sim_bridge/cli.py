@@ -55,7 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--listen",
         metavar="URL",
-        help="udp:HOST:PORT or tcp:HOST:PORT (default: px4 udp:0.0.0.0:14580, ardupilot tcp:0.0.0.0:5760)",
+        help="udp:HOST:PORT or tcp:HOST:PORT, or as the app writes it, udpin://HOST:PORT, tcp://HOST:PORT "
+        "(default: px4 udp:0.0.0.0:14580, ardupilot tcp:0.0.0.0:5760)",
     )
     p.add_argument(
         "--out",

@@ -132,19 +132,21 @@ def _parse_hostport(text: str, what: str) -> tuple[str, int]:
 
 
 def parse_listen(url: str) -> tuple[str, str, int]:
-    """('udp' | 'tcp', host, port) from ``udp:HOST:PORT`` / ``udpin:...`` / ``tcp:...``."""
+    """('udp' | 'tcp', host, port) from ``udp:HOST:PORT`` / ``udpin:...`` / ``tcp:...``, or the
+    app's URL spelling (``udpin://HOST:PORT``, ``tcp://HOST:PORT``)."""
     scheme, sep, rest = url.partition(":")
     kinds = {"udp": "udp", "udpin": "udp", "tcp": "tcp", "tcpin": "tcp"}
     if not sep or scheme not in kinds:
         raise ValueError(f"listen: {url!r} is not udp:HOST:PORT or tcp:HOST:PORT")
-    host, port = _parse_hostport(rest, "listen")
+    host, port = _parse_hostport(rest.removeprefix("//"), "listen")
     return kinds[scheme], host, port
 
 
 def parse_out(text: str) -> tuple[str, int]:
+    """(host, port) from ``HOST:PORT``, ``udp:HOST:PORT``, ``udpout:...`` or ``udpout://...``."""
     for prefix in ("udpout:", "udp:"):
         text = text.removeprefix(prefix)
-    return _parse_hostport(text, "out")
+    return _parse_hostport(text.removeprefix("//"), "out")
 
 
 def _as_int(x: float) -> int | None:

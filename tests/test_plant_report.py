@@ -98,3 +98,16 @@ def test_cli_runs_the_scenario_and_writes_report_and_trace(tmp_path: Path) -> No
     assert r["modes"] == ["AUTO.LOITER"] and r["setpoints_received"] == 0
     rows = trace.read_text().splitlines()
     assert len(rows) == 1 + 101 and rows[0].startswith("t_s,mode,armed")
+
+
+def test_listen_and_out_take_the_apps_url_spelling_too() -> None:
+    # issue 21: `sim-bridge --listen udp:HOST:PORT` against `companion --connect udpin://HOST:PORT`.
+    from sim_bridge.server import parse_listen, parse_out
+
+    assert (
+        parse_listen("udpin://127.0.0.1:14580")
+        == parse_listen("udp:127.0.0.1:14580")
+        == ("udp", "127.0.0.1", 14580)
+    )
+    assert parse_listen("tcp://0.0.0.0:5760") == ("tcp", "0.0.0.0", 5760)
+    assert parse_out("udpout://127.0.0.1:14540") == parse_out("127.0.0.1:14540") == ("127.0.0.1", 14540)
