@@ -1,6 +1,6 @@
 """Ground truth of a plant run: the report (JSON) and the trace (CSV). Pure apart from writing files.
 
-Errors follow LAW.md from true positions: d the horizontal distance, e2 = line-of-sight bearing
+Errors follow docs/law.md from true positions: d the horizontal distance, e2 = line-of-sight bearing
 minus yaw (pointing), e3 = target course minus bearing (alignment), all wrapped to (-pi, pi].
 Everything except ``distance_m.min`` before the first sample is measured after settle_s. In
 view means inside the camera's field of view (occlusion aside); a lost event

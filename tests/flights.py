@@ -6,7 +6,7 @@
 - `paper_config`, `short_turn`: the paper's configuration; its sudden turn, cut short.
 - `at_plant_time`, `autopilot_codec`: for hooks: wait for a plant time; pack as the autopilot.
 - `assert_setpoints_finite_and_in_limits`: every setpoint in the app's .tlog finite and in limits.
-- `expect_paper_bounds`: LAW.md's bounds on a turn flown on the calibrated plant; a violation
+- `expect_paper_bounds`: docs/law.md's bounds on a turn flown on the calibrated plant; a violation
   is issue 11's open finding: the test is marked xfail with the measured numbers.
 - `RecordingWire`, `wired_app`: the app without a loop or sockets, its outgoing side recorded.
 """
@@ -79,7 +79,7 @@ def paper_config() -> Config:
     return load_config(PAPER_CONFIG)
 
 
-# Issue 11 finding: LAW.md's bounds assume the paper's ideal kinematics. On the calibrated plant
+# Issue 11 finding: docs/law.md's bounds assume the paper's ideal kinematics. On the calibrated plant
 # (PX4 and ArduCopter as their SITLs fly, docs/plant.md) the paper's law no longer keeps them on
 # the paper's turn: PX4 d max 15.11 to 15.34 m (bound 15.1), ArduCopter d up to 40.9 m with |e2|
 # 0.40 rad (issue 14's predictive law is the work on it). A turn test checks the bounds with

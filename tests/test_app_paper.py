@@ -1,4 +1,4 @@
-"""The paper's claims (LAW.md, section 4), measured by the plant's ground truth, with the app
+"""The paper's claims (docs/law.md, section 4), measured by the plant's ground truth, with the app
 flying the plant over real MAVLink sockets: both autopilot flavours, all three detection
 sources, both backends."""
 

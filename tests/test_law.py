@@ -1,4 +1,4 @@
-"""The law of companion.control.law against the paper's closed-loop identities (LAW.md, eq. 17)."""
+"""The law of companion.control.law against the paper's closed-loop identities (docs/law.md, eq. 17)."""
 
 from __future__ import annotations
 

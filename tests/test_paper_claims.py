@@ -1,4 +1,4 @@
-"""LAW.md's claims to reproduce, on sim_bridge's lagged, acceleration-limited plant models."""
+"""docs/law.md's claims to reproduce, on sim_bridge's lagged, acceleration-limited plant models."""
 
 from __future__ import annotations
 

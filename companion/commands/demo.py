@@ -2,7 +2,7 @@
 
 What `make demo` runs. The plant starts airborne in its hold mode, the tracker streams,
 engages (OFFBOARD / GUIDED) and tracks; at the scenario's end the plant's ground-truth report
-is printed and checked against the paper's bounds (LAW.md: d in [R, R + R_max] and
+is printed and checked against the paper's bounds (docs/law.md: d in [R, R + R_max] and
 |e2| <= theta_max after settle_s, the target in view), figures go to --out. The exit code is 1
 if the target was lost (out of view longer than the plant's loss rule); a bound exceeded
 otherwise is a warning, and an error (exit 1) with --strict. The bounds are the paper's claims

@@ -28,7 +28,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def claims_hold(case: str, m: paper.PaperMetrics, R_m: float, R_max_m: float) -> bool:
-    """LAW.md's claims: case 1 |e1| < 0.05 m, |e2| < 0.01 rad; case 2 d in [R, R + R_max], |e2| <= pi/12."""
+    """The claims: case 1 |e1| < 0.05 m, |e2| < 0.01 rad; case 2 d in [R, R + R_max], |e2| <= pi/12
+    (docs/law.md)."""
     if case == "straight":
         return m.e1_max_abs_m < 0.05 and m.e2_max_abs_rad < 0.01
     return (

@@ -1,4 +1,4 @@
-"""The tracking law of Xin & Fang 2011, eqs. (1)-(16), as restated in shared/LAW.md.
+"""The tracking law of Xin & Fang 2011, eqs. (1)-(16), as restated in docs/law.md.
 
 Frames: the paper's x, y are north, east of the local NED frame; headings are NED yaw
 (0 = north, positive towards east); the output (vx, vy, yaw_rate) is body FRD, exactly the
@@ -33,7 +33,7 @@ class LawParams:
     """Gains and bounds of eqs. (12)-(15).
 
     The paper gives R, R_max and theta_max but no gains. The defaults (k1=1, k2=2,
-    a1=a2=2, b1=b2=1) are LAW.md's and keep the paper's claims on the lagged,
+    a1=a2=2, b1=b2=1) are docs/law.md's and keep the paper's claims on the lagged,
     acceleration-limited plant of sim_bridge (tests/test_paper_claims.py). Each field is a key
     of the config's [law] (companion.config_keys): its range there is what a user may set; the
     law itself needs only finite and > 0.

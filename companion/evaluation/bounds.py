@@ -1,4 +1,4 @@
-"""The paper's claims on a flight, checked on the plant's report: LAW.md's bounds.
+"""The paper's claims on a flight, checked on the plant's report: docs/law.md's bounds.
 
 d in [R, R + R_max] and |e2| <= theta_max after settle_s, the target in view. They are the
 paper's claims on its ideal kinematics, stated for its configuration (PAPER_CONFIG); on the
@@ -31,7 +31,7 @@ class Bounds:
 
 
 def paper_bounds(cfg: Config) -> Bounds:
-    """LAW.md's bounds, d with D_SLACK_M either side (see D_SLACK_M)."""
+    """docs/law.md's bounds, d with D_SLACK_M either side (see D_SLACK_M)."""
     return Bounds(cfg.law.R - D_SLACK_M, cfg.law.R + cfg.law.R_max + D_SLACK_M, cfg.law.theta_max)
 
 

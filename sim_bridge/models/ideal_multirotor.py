@@ -1,7 +1,7 @@
 """An idealised multicopter: a first-order, acceleration-limited NED velocity loop. Pure, no I/O.
 
 Not an autopilot: the loop the paper's section 4 assumes (kinematics plus a lag), kept for
-`companion paper` and the paper-claims tests, whose numbers (LAW.md) stand on it. The plant's
+`companion paper` and the paper-claims tests, whose numbers (docs/law.md) stand on it. The plant's
 flavours fly the calibrated models instead (px4_multirotor, ardupilot_multirotor).
 
 A body-frame velocity setpoint is rotated into NED by the yaw at the moment it arrives, as both
