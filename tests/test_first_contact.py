@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
 import signal
 import socket
 import sys
 from pathlib import Path
 
+import pytest
 from mavlink_peer import free_udp_port
 from processes import Proc
 from pymavlink.dialects.v10 import ardupilotmega as mavlink1
@@ -48,3 +50,20 @@ async def test_mavlink1_is_said_once_and_silence_gets_a_hint_naming_it() -> None
     hint = next(line for line in err.splitlines() if "no HEARTBEAT from the autopilot" in line)
     assert f"(sysid 1, compid 1) on udpin://127.0.0.1:{port} after 5 s" in hint, hint
     assert "of them MAVLink 1 (dropped)" in hint and "the port (PX4 SITL sends to 14540" in hint, hint
+
+
+async def test_verbose_says_each_kind_of_message_as_it_first_arrives(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    # issue 21: `-v` added nothing while nothing was tracked.
+    from flights import paper_config, short_turn
+
+    from companion.evaluation.flight import Flight, fly
+
+    with caplog.at_level(logging.DEBUG, logger="companion"):
+        result = await fly(Flight(short_turn(2.0), paper_config(), "px4", lockstep=True))
+    port = result.plant.bound_port
+    firsts = [r.getMessage() for r in caplog.records if r.getMessage().startswith("vehicle link: first ")]
+    assert f"vehicle link: first HEARTBEAT from 127.0.0.1:{port} (sysid 1, compid 1)" in firsts, firsts
+    assert f"vehicle link: first LOCAL_POSITION_NED from 127.0.0.1:{port} (sysid 1, compid 1)" in firsts
+    assert len(firsts) == len(set(firsts)) < 60, firsts

@@ -48,6 +48,7 @@ from companion.mavlink.transport import Address
 from companion.mavlink.url import parse_url
 
 log = logging.getLogger("companion")
+MAX_HEARD_LOGGED = 200  # -v: first messages of a (type, source) said, at most
 
 OnEvent = Callable[[Event, float], None]  # event, wall time s (time.monotonic)
 MAX_STRANGERS_LOGGED = 16  # then one line says the rest are counted only
@@ -163,6 +164,7 @@ class LinkBackend:
         self._peer_heartbeat_s = -math.inf
         self.pinned_peer: Address = None  # pin_vehicle_peer: the only address the autopilot speaks from
         self.last_statustext = ""
+        self._heard: set[tuple[str, int, int, Address]] | None = None  # -v: each kind of message said once
         self._acks: dict[int, asyncio.Queue[int]] = {}
         self._tasks: set[asyncio.Task[Any]] = set()  # done ones leave (see _spawn)
 
@@ -179,6 +181,8 @@ class LinkBackend:
         self.pinned_peer = addr
 
     async def _open_links(self) -> None:
+        if log.isEnabledFor(logging.DEBUG):
+            self._heard = set()
         await self.vehicle.open()
         if self.pinned_peer is not None:
             self.vehicle.set_peer(self.pinned_peer)
@@ -233,6 +237,12 @@ class LinkBackend:
     def _on_vehicle_msg(self, msg: Any, addr: Address) -> None:
         t = msg.get_type()
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        if self._heard is not None and (t, sysid, compid, addr) not in self._heard:
+            self._heard.add((t, sysid, compid, addr))  # -v: what arrives, from whom, once each
+            log.debug("vehicle link: first %s from %s (sysid %d, compid %d)", t, _fmt(addr), sysid, compid)
+            if len(self._heard) >= MAX_HEARD_LOGGED:  # a flood of forged sources: stop saying
+                log.debug("vehicle link: %d kinds of message heard; no more said", MAX_HEARD_LOGGED)
+                self._heard = None
         autopilot = self.sources.from_autopilot(sysid, compid)
         if autopilot and t in VEHICLE_TYPES:
             pinned = self._from_peer(addr, t == "HEARTBEAT")
