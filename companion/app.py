@@ -34,6 +34,7 @@ SHUTDOWN_TIMEOUT_S = 5.0  # the hold-mode request at shutdown gets this long, re
 # Counted but not errors: messages for other components (a GCS, a camera on the vehicle link),
 # from another address (a router and the SITL both sending), of ids outside the dialect.
 IGNORED = ("rx_filtered_source", "rx_wrong_address", "vehicle_rx_unknown", "rx_detection_wrong_address")
+NO_ACK = "no COMMAND_ACK"  # the backends' reason for a command nobody answered
 SILENCE_HINT_S = 5.0  # no autopilot HEARTBEAT this long after the link opened: say what to check
 # MAV_SEVERITY (0 EMERGENCY, 1 ALERT, 2 CRITICAL, 3 ERROR, 4 WARNING, 5 NOTICE, 6 INFO, 7 DEBUG)
 # -> logging level: one table for the app's own notices (logged, and sent as STATUSTEXT with the
@@ -301,7 +302,7 @@ class App:
                 log.warning("safe stop: %s not requested (the link is gone): take the vehicle back", hold)
             else:
                 log.info("safe stop: the app was not in command; no mode change")
-        elif self.hold_result is None:
+        elif self.hold_result is None or self.hold_result[1].startswith(NO_ACK):
             log.warning(
                 "safe stop: %s requested, no answer within %.0f s: take the vehicle back (RC or GCS)",
                 hold, SHUTDOWN_TIMEOUT_S,
