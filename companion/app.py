@@ -33,6 +33,11 @@ from companion.telemetry import Telemetry
 log = logging.getLogger("companion")
 
 SHUTDOWN_TIMEOUT_S = 5.0  # the hold-mode request at shutdown gets this long, retries included
+# Counted but not errors: messages for other components (a GCS, a camera on the vehicle link),
+# from another address (a router and the SITL both sending), of ids outside the dialect.
+IGNORED = ("rx_filtered_source", "rx_wrong_address", "vehicle_rx_unknown", "rx_detection_wrong_address")
+NO_ACK = "no COMMAND_ACK"  # the backends' reason for a command nobody answered
+SILENCE_HINT_S = 5.0  # no autopilot HEARTBEAT this long after the link opened: say what to check
 # MAV_SEVERITY (0 EMERGENCY, 1 ALERT, 2 CRITICAL, 3 ERROR, 4 WARNING, 5 NOTICE, 6 INFO, 7 DEBUG)
 # -> logging level: one table for the app's own notices (logged, and sent as STATUSTEXT with the
 # same severity) and for the autopilot's STATUSTEXT. logging has no NOTICE: INFO.
@@ -101,6 +106,9 @@ class App:
         self._mode_tasks: set[asyncio.Task[Any]] = set()
         self.closing = False
         self.link_failure: str | None = None  # the vehicle link ended for good: run() raises it
+        self.interrupted_by: str | None = None  # the signal that stopped the app (SIGINT, SIGTERM)
+        self.hold_result: tuple[bool, str] | None = None  # the shutdown's hold request: (acked, why not)
+        self.bringup_stage = ""  # where --arm --takeoff is (said if it is cut short)
 
     # ---- events --------------------------------------------------------------------
 
@@ -175,6 +183,8 @@ class App:
         if flavour is None:
             return False
         ok, reason = await self.backend.set_mode(flavour, kind)
+        if self.closing and kind == "hold":
+            self.hold_result = (ok, reason)
         if not ok and not self.closing:
             self._tell(ev.CommandFailed(kind, reason))
         return ok
@@ -183,6 +193,31 @@ class App:
         ok, reason = await self.backend.gimbal_take()
         if not ok:
             log.warning("gimbal: could not take control: %s", reason)
+
+    async def _hint_if_silent(self) -> None:
+        """After SILENCE_HINT_S without the autopilot's HEARTBEAT, once: what was heard and
+        what to check (issue 21: `waiting for the autopilot`, then silence for ever)."""
+        with contextlib.suppress(TimeoutError):
+            async with asyncio.timeout(SILENCE_HINT_S):
+                await self.heartbeat_seen.wait()
+                return
+        vc = self.tracker.cfg.vehicle
+        c = self.backend.counters()
+        heard = c.get("vehicle_rx_messages", 0) + c.get("vehicle_rx_mavlink1", 0)
+        what = [f"heard {heard} message(s)" if heard else "heard nothing"]
+        if c.get("vehicle_rx_mavlink1", 0):
+            what.append(f"{c['vehicle_rx_mavlink1']} of them MAVLink 1 (dropped)")
+        if c.get("rx_filtered_source", 0):
+            what.append(f"{c['rx_filtered_source']} from other sysid/compid")
+        if c.get("rx_wrong_address", 0):
+            what.append(f"{c['rx_wrong_address']} from another address")
+        log.warning(
+            "no HEARTBEAT from the autopilot (sysid %d, compid %d) on %s after %.0f s (%s); check:"
+            " the port (PX4 SITL sends to 14540, ArduPilot SITL and MAVProxy to 14550), the"
+            " direction (udpin listens for the autopilot to send first, udpout sends to it, tcp"
+            " connects to its server), vehicle.sysid / vehicle.compid, and that it sends MAVLink 2",
+            vc.sysid, vc.compid, vc.connect, SILENCE_HINT_S, ", ".join(what),
+        )  # fmt: skip
 
     async def _timer(self) -> None:
         period = self.tracker.period_s
@@ -212,10 +247,12 @@ class App:
     async def _bringup(self, b: Bringup) -> None:
         t = self.tracker
         self._tell(ev.BringupStarted())
+        self.bringup_stage = "waiting for the autopilot"
         await self.clock.wait_for(self.heartbeat_seen.wait(), b.timeout_s)
         flavour = self._flavour()
         assert flavour is not None  # set by the first heartbeat
         log.info("bring-up: waiting until %s can arm", flavour.name)
+        self.bringup_stage = "before arming"
         await self._wait_for("HOME_POSITION", lambda: t.home is not None, b.timeout_s)
         try:
             await self._wait_for(
@@ -236,12 +273,14 @@ class App:
                 if not self._offboard():
                     log.warning("bring-up: GUIDED not confirmed (%s), retrying", reason or "reverted")
                     continue
+            self.bringup_stage = "arming"
             ok, reason = await self.backend.arm()
             if not ok:
                 log.warning("bring-up: arming refused: %s (attempt %d)", reason, attempt + 1)
                 await self.clock.sleep(1.0)  # let the autopilot's state settle before asking again
                 continue
             assert t.home is not None
+            self.bringup_stage = f"armed, taking off to {b.height_m:g} m"
             ok, reason = await self.backend.takeoff(flavour, b.height_m, t.home.alt_m)
             if ok:
                 break
@@ -252,26 +291,80 @@ class App:
             "takeoff height", lambda: (self.height_m or 0.0) >= 0.9 * b.height_m, b.timeout_s
         )
         log.info("bring-up: at %.1f m; tracking", self.height_m or 0.0)
+        self.bringup_stage = ""
         self._tell(ev.BringupDone())
 
     # ---- run -----------------------------------------------------------------------
+
+    def _on_signal(self, sig: signal.Signals) -> None:
+        self.interrupted_by = sig.name
+        self.stop.set()
+
+    def _say_safe_stop(self, hold_requested: bool) -> None:
+        """At shutdown, whether the vehicle was handed back: the hold mode asked and answered
+        (PX4 Hold, ArduCopter BRAKE), refused, unanswered, or not needed."""
+        ap = self.tracker.modes.autopilot
+        hold = ap.hold_mode if ap is not None else "the hold mode"
+        if not hold_requested:
+            if self.tracker.engaged:
+                log.warning("safe stop: %s not requested (the link is gone): take the vehicle back", hold)
+            else:
+                log.info("safe stop: the app was not in command; no mode change")
+        elif self.hold_result is None or self.hold_result[1].startswith(NO_ACK):
+            log.warning(
+                "safe stop: %s requested, no answer within %.0f s: take the vehicle back (RC or GCS)",
+                hold, SHUTDOWN_TIMEOUT_S,
+            )  # fmt: skip
+        elif self.hold_result[0]:
+            log.info("safe stop: %s requested and acknowledged", hold)
+        else:
+            log.warning(
+                "safe stop: %s refused (%s): take the vehicle back (RC or GCS)", hold, self.hold_result[1]
+            )
+
+    async def _start_backend(self) -> bool:
+        """Open the links; False if a stop came first (the opening is then cancelled)."""
+        start = asyncio.get_running_loop().create_task(self.backend.start(self.on_event))
+        stop_wait = asyncio.get_running_loop().create_task(self.stop.wait())
+        try:
+            await asyncio.wait({start, stop_wait}, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            stop_wait.cancel()
+        if not start.done():
+            start.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await start
+            return False
+        start.result()  # its failure, if it failed
+        return True
+
+    @staticmethod
+    def _remove_signal_handlers(loop: asyncio.AbstractEventLoop) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.remove_signal_handler(sig)
 
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError):
-                loop.add_signal_handler(sig, self.stop.set)
+                loop.add_signal_handler(sig, self._on_signal, sig)
         if self.freeze_gc:
             freeze_startup_heap()  # before the links open: the collection itself takes 0.1 s or more
         try:
-            await self.backend.start(self.on_event)
+            opened = await self._start_backend()
         except BaseException:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                with contextlib.suppress(NotImplementedError, RuntimeError):
-                    loop.remove_signal_handler(sig)
+            self._remove_signal_handlers(loop)
             raise
+        if not opened:  # stopped while the link was still opening (a TCP autopilot not up yet)
+            log.info("stopped before the link to the autopilot opened")
+            await self.backend.close()
+            self.telemetry.close()
+            self._remove_signal_handlers(loop)
+            return 0
         self.started.set()
         timer = self._spawn(self._timer())
+        self._spawn(self._hint_if_silent())
         rc = 0
         try:
             if self.bringup is not None:
@@ -282,15 +375,24 @@ class App:
                     log.error("bring-up failed: %s", bring.exception())
                     rc = 1
                     self.stop.set()
+                elif not bring.done() and self.bringup_stage:
+                    height = f", at {self.height_m:.1f} m" if self.height_m is not None else ""
+                    log.warning(
+                        "bring-up cut short by %s (%s%s)",
+                        self.interrupted_by or "a stop", self.bringup_stage, height,
+                    )  # fmt: skip
             await self.stop.wait()
         finally:
             self.closing = True
             timer.cancel()
-            self.execute(self.tracker.shutdown(), self.clock.now_s())
+            last = self.tracker.shutdown()
+            self.execute(last, self.clock.now_s())
+            hold_asked = any(isinstance(a, act.RequestMode) and a.kind == "hold" for a in last)
             holds = [t for t in self._mode_tasks if not t.done()]
             if holds and self.link_failure is None:  # nobody can answer on a dead link
                 with contextlib.suppress(TimeoutError):
                     await asyncio.wait_for(asyncio.gather(*holds), SHUTDOWN_TIMEOUT_S)
+            self._say_safe_stop(hold_asked and self.link_failure is None)
             for task in list(self._tasks):
                 task.cancel()
             for task in list(self._tasks):
@@ -298,12 +400,15 @@ class App:
                     await task
             log.info("%s", self.tracker.summary())
             counters = self.backend.counters() | self.tracker.counter_values()
-            log.info("counters: %s", ", ".join(f"{k}={v}" for k, v in counters.items() if v))
+            log.info(
+                "counters: %s", ", ".join(f"{k}={v}" for k, v in counters.items() if v and k not in IGNORED)
+            )
+            ignored = ", ".join(f"{k}={counters[k]}" for k in IGNORED if counters.get(k))
+            if ignored:
+                log.info("ignored, as on any shared link (not errors; docs/troubleshooting.md): %s", ignored)
+            await self.backend.close()  # first: a message still arriving would be written after close
             self.telemetry.close()
-            await self.backend.close()
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                with contextlib.suppress(NotImplementedError, RuntimeError):
-                    loop.remove_signal_handler(sig)
+            self._remove_signal_handlers(loop)
         if self.link_failure is not None:
             raise RuntimeFailure(self.link_failure)
         return rc

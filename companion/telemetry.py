@@ -3,12 +3,15 @@
 The .tlog of all MAVLink is written by the links (companion.mavlink.tlog); this module writes
 `controller.csv` (one row per control step: tracker.Record's fields) next to it, and on a
 terminal redraws one status line (mode, d, e2, target speed, setpoint rate) a few times a
-second. Times are the app's clock's (companion.clocks): the wall clock on a real flight.
+second; without a terminal (Docker, systemd, a pipe) the same line is logged every
+STATUS_LOG_PERIOD_S instead. Times are the app's clock's (companion.clocks): the wall clock on a
+real flight.
 """
 
 from __future__ import annotations
 
 import csv
+import logging
 import math
 import operator
 import sys
@@ -22,6 +25,9 @@ from companion.actions import Record
 CSV_NAME = "controller.csv"
 TLOG_NAME = "mavlink.tlog"
 STATUS_PERIOD_S = 0.25
+STATUS_LOG_PERIOD_S = 10.0  # without a terminal: the status line logged this often (wall s)
+
+log = logging.getLogger("companion")
 CSV_COLUMNS = tuple(f.name for f in fields(Record))
 # One CSV row per control step: plain attribute reads (dataclasses.astuple deep-copies each field).
 _ROW = operator.attrgetter(*CSV_COLUMNS)
@@ -48,6 +54,8 @@ class Telemetry:
     def __init__(self, log_dir: Path | None, live: bool | None = None, stream: TextIO | None = None):
         self.stream = stream or sys.stderr
         self.live = self.stream.isatty() if live is None else live
+        # Not asked either way and no terminal (Docker, systemd): the status as a log line.
+        self.log_status = live is None and not self.live
         self.rate = SetpointRate()
         self._last_status_s = -math.inf
         self._csv_file: TextIO | None = None
@@ -65,6 +73,9 @@ class Telemetry:
             self._last_status_s = now_s
             self.stream.write("\r" + status_line(rec, self.rate.hz(now_s)) + "\x1b[K")
             self.stream.flush()
+        elif self.log_status and now_s - self._last_status_s >= STATUS_LOG_PERIOD_S:
+            self._last_status_s = now_s
+            log.info("status: %s", status_line(rec, self.rate.hz(now_s)))
 
     def clear_line(self) -> None:
         """Before a log line on a terminal: leave the status line."""
@@ -80,8 +91,7 @@ class Telemetry:
 
 def status_line(rec: Record, rate_hz: float) -> str:
     return (
-        f"{rec.mode:<11} t={rec.t_s:7.1f}s d={rec.distance:5.1f}m "
-        f"e2={math.degrees(rec.e2):+6.1f}deg v_t={rec.target_speed:4.1f}m/s "
+        f"{rec.mode:<11} t={rec.t_s:7.1f}s {rec.target_text(aligned=True)} "
         f"setpoints={rate_hz:4.0f}Hz{' engaged' if rec.engaged else ''}"
     )
 
@@ -96,7 +106,7 @@ def read_csv(path: Path) -> dict[str, list[float | str]]:
             v = row[c]
             if c == "mode":
                 out[c].append(v)
-            elif c == "engaged":
+            elif c in ("engaged", "course_known"):
                 out[c].append(1.0 if v == "True" else 0.0)
             else:
                 out[c].append(float(v))

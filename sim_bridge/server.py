@@ -132,6 +132,9 @@ class PlantConfig:
     start_airborne: bool = False  # at the scenario's [vehicle] alt, armed, in the hold mode
     duration_s: float | None = None  # None: the scenario's duration_s
     signing_key: bytes | None = None  # MAVLink 2 signing: sign output, drop unsigned input
+    # tcp: the timeline starts when the first TCP client connects, as ArduCopter SITL's SERIAL0
+    # does (the `sim-bridge` command sets it when it listens on TCP)
+    wait_for_client: bool = False
 
 
 def _parse_hostport(text: str, what: str) -> tuple[str, int]:
@@ -142,19 +145,21 @@ def _parse_hostport(text: str, what: str) -> tuple[str, int]:
 
 
 def parse_listen(url: str) -> tuple[str, str, int]:
-    """('udp' | 'tcp', host, port) from ``udp:HOST:PORT`` / ``udpin:...`` / ``tcp:...``."""
+    """('udp' | 'tcp', host, port) from ``udp:HOST:PORT`` / ``udpin:...`` / ``tcp:...``, or the
+    app's URL spelling (``udpin://HOST:PORT``, ``tcp://HOST:PORT``)."""
     scheme, sep, rest = url.partition(":")
     kinds = {"udp": "udp", "udpin": "udp", "tcp": "tcp", "tcpin": "tcp"}
     if not sep or scheme not in kinds:
         raise ValueError(f"listen: {url!r} is not udp:HOST:PORT or tcp:HOST:PORT")
-    host, port = _parse_hostport(rest, "listen")
+    host, port = _parse_hostport(rest.removeprefix("//"), "listen")
     return kinds[scheme], host, port
 
 
 def parse_out(text: str) -> tuple[str, int]:
+    """(host, port) from ``HOST:PORT``, ``udp:HOST:PORT``, ``udpout:...`` or ``udpout://...``."""
     for prefix in ("udpout:", "udp:"):
         text = text.removeprefix(prefix)
-    return _parse_hostport(text, "out")
+    return _parse_hostport(text.removeprefix("//"), "out")
 
 
 def _as_int(x: float) -> int | None:
@@ -243,6 +248,7 @@ class Plant:
         self.detections_sent = 0
         self.done = asyncio.Event()
         self.bound_port: int | None = None  # the listen port actually bound
+        self.tcp = self._listen[0] == "tcp"  # serves TCP (else binds UDP)
         self.out_port: int | None = None  # TCP flavour: the port of the UDP out socket
         self._trace: TraceWriter | None = None
         self._mavs = {c: self._codec(c) for c in (COMPID_AUTOPILOT, COMPID_CAMERA, COMPID_GIMBAL)}
@@ -251,6 +257,7 @@ class Plant:
         self._tcp_server: asyncio.Server | None = None
         self._tcp_writers: dict[int, asyncio.StreamWriter] = {}
         self._tcp_tasks: set[asyncio.Task[None]] = set()
+        self.client_connected = asyncio.Event()  # a TCP client has connected (wait_for_client)
         self._stream_defaults_s = {**DEFAULT_STREAMS_S, **flavour.extra_streams_s}
         self.has_gimbal = scenario.camera.gimbal
         self.params = self.autopilot.parameters()  # PARAM_VALUE's, in index order
@@ -296,6 +303,8 @@ class Plant:
         """Fly the timeline to duration_s and return the report (sockets stay open)."""
         clock = self.clock
         end_k = round(self.duration_s / clock.timing.send_period_s)
+        if self.config.wait_for_client and self._tcp_server is not None:
+            await self.client_connected.wait()
         clock.start()
         while True:
             t = clock.t_s
@@ -778,6 +787,7 @@ class Plant:
     async def _on_tcp_client(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         key = id(writer)
         self._tcp_writers[key] = writer
+        self.client_connected.set()
         task = asyncio.current_task()
         if task is not None:
             self._tcp_tasks.add(task)

@@ -2,18 +2,21 @@
 
 What `make demo` runs. The plant starts airborne in its hold mode, the tracker streams,
 engages (OFFBOARD / GUIDED) and tracks; at the scenario's end the plant's ground-truth report
-is printed and checked against the paper's bounds (LAW.md: d in [R, R + R_max] and
+is printed and checked against the paper's bounds (docs/law.md: d in [R, R + R_max] and
 |e2| <= theta_max after settle_s, the target in view), figures go to --out. The exit code is 1
 if the target was lost (out of view longer than the plant's loss rule); a bound exceeded
 otherwise is a warning, and an error (exit 1) with --strict. The bounds are the paper's claims
 on its ideal kinematics; on the calibrated autopilot models the paper's law can exceed them
-(docs/plant.md), and `companion paper` checks them on the paper's own vehicle.
+(docs/plant.md), and `companion paper` checks them on the paper's own vehicle. SIGINT or
+SIGTERM stops the flight at once: no report, no verdict, exit 130 (EXIT_INTERRUPTED).
 
 By default the plant runs in lockstep with the tracker (each 20 ms step waits for the setpoint
 that answers its state, up to LOCKSTEP_GUARD_S of wall time) and the app runs on the vehicle's
 clock, so a run is deterministic, on a loaded machine too, and takes seconds; --speedup N runs
-the plant and the app on the wall clock instead. Ports: the SITL defaults (app 14540, plant 14580) when free,
-else any free port; --port and --plant-port choose. The flight is companion.evaluation.flight's,
+the plant and the app on the wall clock instead. Ports: the SITL defaults (app 14540, plant
+14580) when free, else any free port; --port and --plant-port choose. The app takes the
+autopilot only at its plant's address (pinned before it listens), so a PX4 SITL already sending
+to 14540 is dropped (`rx_wrong_address`), whichever speaks first. The flight is companion.evaluation.flight's,
 the bounds companion.evaluation.bounds'.
 """
 
@@ -31,7 +34,7 @@ from pathlib import Path
 from companion.commands import plot as cmd_plot
 from companion.commands.run import add_common, setup_logging
 from companion.config import load_config
-from companion.errors import UsageError
+from companion.errors import EXIT_INTERRUPTED, UsageError
 from companion.evaluation.bounds import PAPER_CONFIG, paper_bounds, violations
 from companion.evaluation.flight import LOCKSTEP_GUARD_S, Flight, fly
 from sim_bridge.scenario import find_scenario, load_scenario
@@ -93,7 +96,14 @@ def run(args: argparse.Namespace) -> int:
         "demo: scenario %s (%.0f s), %s flavour, %s", scenario.name, scenario.duration_s,
         flight.autopilot, "lockstep" if flight.lockstep else f"speed-up {flight.speedup:g}x",
     )  # fmt: skip
-    report = asyncio.run(fly(flight)).report
+    result = asyncio.run(fly(flight))
+    if result.cut_short:
+        log.warning(
+            "demo interrupted (%s) at t = %.1f s of %.0f s: no report, no verdict",
+            result.app.interrupted_by or "stopped", result.plant.clock.t_s, scenario.duration_s,
+        )  # fmt: skip
+        return EXIT_INTERRUPTED
+    report = result.report
     text = json.dumps(report, indent=2)
     print(text)
     (Path(args.report) if args.report else out / "report.json").write_text(text + "\n", encoding="utf-8")
@@ -118,7 +128,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p = sub.add_parser("demo", help="fly a scenario: plant and tracker in one process over UDP")
     p.add_argument("--scenario", default=DEFAULT_SCENARIO, metavar="NAME|FILE",
                    help=f"scenario name or file (default {DEFAULT_SCENARIO})")  # fmt: skip
-    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4")
+    p.add_argument("--autopilot", choices=("px4", "ardupilot"), default="px4",
+                   help="the plant's flavour, and the app's (default px4)")  # fmt: skip
     p.add_argument("--speedup", type=float, metavar="N",
                    help="run the plant at N x wall time (default: lockstep, as fast as the "
                         "tracker answers; mavsdk backend: 2)")  # fmt: skip

@@ -14,6 +14,7 @@ takes seconds; otherwise the plant runs at ``speedup`` times the wall clock, and
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import socket
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, replace
@@ -67,9 +68,10 @@ class Flight:
 
 @dataclass(slots=True)
 class FlightResult:
-    report: dict[str, Any]  # the plant's ground-truth report (sim_bridge.report)
+    report: dict[str, Any]  # the plant's ground-truth report (sim_bridge.report), to its end or the cut
     app: App
     plant: Plant
+    cut_short: bool = False  # the app stopped before the scenario's end (a signal): the report so far
 
 
 def calibrated_camera(cam: CameraConfig, scenario: Scenario) -> CameraConfig:
@@ -103,7 +105,11 @@ async def fly(flight: Flight, plant_hook: PlantHook | None = None) -> FlightResu
     app_port = flight.app_port
     if app_port == 0 and flight.backend == "mavsdk":
         app_port = _free_udp_port()  # MAVSDK cannot tell which port it bound
+    # The plant's address is known before the app listens: pinned, a vehicle already sending to
+    # the app's port (a PX4 SITL on 14540) is never taken for it, whichever speaks first.
+    plant_port = flight.plant_port or _free_udp_port()
     app = _make_app(flight, app_port)
+    app.backend.pin_vehicle_peer(("127.0.0.1", plant_port))
     loop = asyncio.get_running_loop()
     app_task = loop.create_task(app.run())
     started = loop.create_task(app.started.wait())
@@ -114,19 +120,29 @@ async def fly(flight: Flight, plant_hook: PlantHook | None = None) -> FlightResu
         raise RuntimeError("the app stopped before it started")
     if app_port == 0:
         app_port = app.backend.vehicle.transport.local_address[1]  # type: ignore[attr-defined]
-    plant = Plant(flight.scenario, _plant_config(flight, app_port))
+    plant = Plant(flight.scenario, _plant_config(replace(flight, plant_port=plant_port), app_port))
     log_dir = flight.log_dir
     await plant.start(trace_path=log_dir / TRACE_NAME if log_dir is not None else None)
     hook = loop.create_task(plant_hook(plant, app)) if plant_hook is not None else None
+    flown = loop.create_task(plant.run_until_done())
     try:
-        report = await plant.run_until_done()
+        await asyncio.wait({flown, app_task}, return_when=asyncio.FIRST_COMPLETED)
+        cut_short = not flown.done()
+        if cut_short:
+            # Stopped by a signal: a lockstep plant would wait out the rest of the scenario for
+            # answers that no longer come (2 minutes of a 60 s turn), and call the car lost.
+            flown.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await flown
+        report = plant.report() if cut_short else flown.result()
     finally:
         if hook is not None:
             hook.cancel()
+        flown.cancel()
         app.stop.set()
         await app_task
         await plant.stop()
-    return FlightResult(report, app, plant)
+    return FlightResult(report, app, plant, cut_short)
 
 
 def _make_app(flight: Flight, app_port: int) -> App:

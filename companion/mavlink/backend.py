@@ -49,6 +49,7 @@ from companion.mavlink.transport import Address
 from companion.mavlink.url import parse_url
 
 log = logging.getLogger("companion")
+MAX_HEARD_LOGGED = 200  # -v: first messages of a (type, source) said, at most
 
 OnEvent = Callable[[Event, float], None]  # event, its arrival on the app's clock (s)
 MAX_STRANGERS_LOGGED = 16  # then one line says the rest are counted only
@@ -159,8 +160,9 @@ class LinkBackend:
         self.tlog = TlogWriter(log_dir / "mavlink.tlog") if log_dir is not None else None
         own = (vc.own_sysid, vc.own_compid)
         self.vehicle = MavlinkLink(
-            parse_url(connect), *own, self._on_vehicle_msg, self.tlog, self._on_lost, vc.signing_key
-        )
+            parse_url(connect), *own, self._on_vehicle_msg, self.tlog, self._on_lost, vc.signing_key,
+            vc.connect_timeout_s,
+        )  # fmt: skip
         self.det_link = (
             MavlinkLink(parse_url(detections_url), *own, self._on_det_msg, self.tlog, None, vc.signing_key)
             if detections_url
@@ -174,7 +176,9 @@ class LinkBackend:
         self._vehicle_strangers = StrangerLog("vehicle", "autopilot's address")
         self._det_strangers = StrangerLog("detections", "pinned sender")
         self._peer_heartbeat_s = -math.inf
+        self.pinned_peer: Address = None  # pin_vehicle_peer: the only address the autopilot speaks from
         self.last_statustext = ""
+        self._heard: set[tuple[str, int, int, Address]] | None = None  # -v: each kind of message said once
         self._acks: dict[int, asyncio.Queue[int]] = {}
         self._tasks: set[asyncio.Task[Any]] = set()  # done ones leave (see _spawn)
 
@@ -185,8 +189,17 @@ class LinkBackend:
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
 
+    def pin_vehicle_peer(self, addr: Address) -> None:
+        """The autopilot is at this address and nowhere else (a udpin link: `companion demo`
+        knows its plant's): set before start(), no HEARTBEAT from elsewhere is ever taken."""
+        self.pinned_peer = addr
+
     async def _open_links(self) -> None:
+        if log.isEnabledFor(logging.DEBUG):
+            self._heard = set()
         await self.vehicle.open()
+        if self.pinned_peer is not None:
+            self.vehicle.set_peer(self.pinned_peer)
         if self.det_link is not None:
             await self.det_link.open()
             if self.det_peer is not None:
@@ -220,7 +233,9 @@ class LinkBackend:
         (the autopilot restarted on a new port)."""
         now = self.clock.now_s()
         if addr != self.vehicle.peer:
-            if not heartbeat or now - self._peer_heartbeat_s <= self.cfg.tracker.link_timeout_s:
+            if self.pinned_peer is not None or not heartbeat:
+                return False
+            if now - self._peer_heartbeat_s <= self.cfg.tracker.link_timeout_s:
                 return False
             self.vehicle.set_peer(addr)
         if heartbeat:
@@ -236,6 +251,12 @@ class LinkBackend:
     def _on_vehicle_msg(self, msg: Any, addr: Address) -> None:
         t = msg.get_type()
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        if self._heard is not None and (t, sysid, compid, addr) not in self._heard:
+            self._heard.add((t, sysid, compid, addr))  # -v: what arrives, from whom, once each
+            log.debug("vehicle link: first %s from %s (sysid %d, compid %d)", t, _fmt(addr), sysid, compid)
+            if len(self._heard) >= MAX_HEARD_LOGGED:  # a flood of forged sources: stop saying
+                log.debug("vehicle link: %d kinds of message heard; no more said", MAX_HEARD_LOGGED)
+                self._heard = None
         autopilot = self.sources.from_autopilot(sysid, compid)
         if autopilot and t in VEHICLE_TYPES:
             pinned = self._from_peer(addr, t == "HEARTBEAT")
