@@ -76,6 +76,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="the app's configuration (default: configs/default.toml's defaults); the law, "
                         "R and the airframe's limits are set per run")  # fmt: skip
     p.add_argument("--cluster", metavar="ADDRESS", help="run on this Dask scheduler (pip install .[cluster])")
+    p.add_argument(
+        "--limit",
+        action="store_true",
+        help="add a row `limit` per (scenario, airframe, autopilot): the best any tracker could do, "
+        "one trajectory optimisation over the flight with the car's path known (OSQP, offline: "
+        "seconds to a minute per scenario), each law's ratio to it, and the scenarios beyond the airframe",
+    )
     p.add_argument("--out", type=Path, default=Path("out/eval"), help="output folder (default: out/eval)")
     p.add_argument("--no-figures", action="store_true", help="tables only")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -164,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
         config = str(args.config.resolve())
     searches = evaluation.SEARCHES[args.search or ("on" if cfg.tracker.search_s > 0.0 else "off")]
     specs = evaluation.make_specs(
-        files, laws, args.seeds, airframes, args.source, plants, autopilots, config, searches
+        files, laws, args.seeds, airframes, args.source, plants, autopilots, config, searches, args.limit
     )
     progress = None if args.quiet else evaluation.text_progress()
     try:
@@ -172,7 +179,13 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:  # a scheduler that cannot be reached
         raise RuntimeFailure(f"--cluster {args.cluster}: {exc}") from None
     paths = evaluation.write_outputs(results, args.out, figures=not args.no_figures)
-    print(evaluation.to_markdown(evaluation.overall(evaluation.summarize(results))), end="")
+    rows = evaluation.summarize(results)
+    totals = evaluation.overall(rows)
+    print(evaluation.to_markdown(totals), end="")
+    if args.limit:
+        print("\nagainst the limit (law / limit, mean over the feasible scenarios):")
+        print(evaluation.against_limit_markdown(totals), end="")
+        print(evaluation.beyond_airframe_markdown(rows), end="")
     print("\nfeasibility (the means above leave out where the car is faster than the airframe):")
     print(evaluation.feasibility_markdown(results), end="")
     paired = evaluation.agreement(results)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 
-from companion.evaluation.runs import RunResult, RunSpec
+from companion.evaluation.runs import LIMIT, RunResult, RunSpec
 
 # Models predict the app when both agree this well (issue 13): relative, or absolute.
 AGREE_RELATIVE = 0.2
@@ -32,8 +32,8 @@ class Agreement:
 
 
 def agreement(results: Iterable[RunResult]) -> list[Agreement]:
-    """Every run flown on both plants, paired (models, app)."""
-    by_spec = {r.spec: r for r in results}
+    """Every run flown on both plants, paired (models, app); the limit is no plant's."""
+    by_spec = {r.spec: r for r in results if r.spec.law != LIMIT}
     out = []
     for spec, m in sorted(by_spec.items()):
         app = by_spec.get(replace(spec, plant="mavlink")) if spec.plant == "models" else None

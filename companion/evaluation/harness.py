@@ -41,6 +41,11 @@ Feasibility: a run whose car is faster at its peak than the airframe can fly (th
 an impossible case is not read as a failure of a law. The car's peak lateral acceleration is
 reported beside it but excuses nothing: a vehicle 10 m off need not follow the car's path.
 
+The limit (``--limit``, companion.evaluation.limit and limit_flight): per (scenario, airframe,
+autopilot) the best any tracker could do with the car's path known, a row ``limit`` measured
+as the runs are, each law's ratio to it (against_limit), and the scenarios where even the
+limit loses the car: beyond the airframe.
+
 Here the sweep: every spec made, flown and written out. Its parts: a run (companion.evaluation.runs:
 RunSpec, fly, RunResult), the tables (summary), models against the app (agreement), the heat maps
 (heatmaps), seeded random scenarios (manoeuvres); this module names what a caller of the
@@ -55,10 +60,13 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
+from companion.evaluation.against_limit import against_limit_markdown, beyond_airframe_markdown
 from companion.evaluation.agreement import agreement, agreement_markdown
+from companion.evaluation.limit_flight import fly_limit
 from companion.evaluation.manoeuvres import random_manoeuvres_toml
 from companion.evaluation.runs import (
     AUTOPILOTS,
+    LIMIT,
     PLANTS,
     SEARCH_ON_S,
     SOLVER_BUDGET_MAX_MS,
@@ -89,6 +97,7 @@ __all__ = [
     "AIRFRAMES_M_S2",
     "AUTOPILOTS",
     "DEFAULT_LAWS",
+    "LIMIT",
     "METRICS",
     "PLANTS",
     "SEARCHES",
@@ -100,10 +109,13 @@ __all__ = [
     "RunSpec",
     "SummaryRow",
     "Trace",
+    "against_limit_markdown",
     "agreement",
     "agreement_markdown",
+    "beyond_airframe_markdown",
     "feasibility_markdown",
     "fly",
+    "fly_spec",
     "make_specs",
     "overall",
     "random_manoeuvres_toml",
@@ -139,21 +151,29 @@ def make_specs(
     autopilots: Iterable[str] = ("px4",),
     config: str = "",
     searches: Iterable[bool] = (False,),
+    limit: bool = False,
 ) -> list[RunSpec]:
-    """Every (scenario, law, airframe, seed, plant, autopilot, search), sorted."""
+    """Every (scenario, law, airframe, seed, plant, autopilot, search), sorted; with limit, and
+    the limit of each (scenario, airframe, plant, autopilot, search) once (seed 0)."""
     paths, laws, airframes, plants, autopilots, searches = (
         list(x) for x in (scenario_paths, laws, airframes, plants, autopilots, searches)
     )
+    names = [*laws, LIMIT] if limit else laws
     return sorted(
         RunSpec(str(p), name, float(a), s, source, plant, autopilot, config, search)
         for p in paths
-        for name in laws
+        for name in names
         for a in airframes
-        for s in range(seeds)
+        for s in (range(1) if name == LIMIT else range(seeds))
         for plant in plants
         for autopilot in autopilots
         for search in searches
     )
+
+
+def fly_spec(spec: RunSpec) -> RunResult:
+    """A spec's run: the limit's (companion.evaluation.limit_flight) for law LIMIT, else flown."""
+    return fly_limit(spec) if spec.law == LIMIT else fly(spec)
 
 
 def run_all(
@@ -162,7 +182,7 @@ def run_all(
     cluster: str | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> list[RunResult]:
-    """Fly every spec: in-process (jobs = 1), in jobs processes, or on a Dask scheduler."""
+    """Fly every spec (fly_spec): in-process (jobs = 1), in jobs processes, or on a Dask scheduler."""
     results: list[RunResult] = []
     total = len(specs)
 
@@ -176,14 +196,14 @@ def run_all(
         from distributed import as_completed as dask_completed
 
         with Client(cluster) as client:
-            for future in dask_completed(client.map(fly, list(specs), pure=True)):
+            for future in dask_completed(client.map(fly_spec, list(specs), pure=True)):
                 done(future.result())
     elif jobs <= 1:
         for spec in specs:
-            done(fly(spec))
+            done(fly_spec(spec))
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            for future in as_completed([pool.submit(fly, spec) for spec in specs]):
+            for future in as_completed([pool.submit(fly_spec, spec) for spec in specs]):
                 done(future.result())
     return sorted(results, key=lambda r: r.spec)
 
@@ -217,6 +237,10 @@ def write_outputs(results: Sequence[RunResult], out_dir: Path, figures: bool = T
         )
         md += "\n"
     md += "\n## Per scenario (mean over seeds)\n\n" + to_markdown(rows)
+    if any(r.law == LIMIT for r in rows):
+        md += "\n## Against the limit (mean over the feasible scenarios)\n\n" + against_limit_markdown(totals)
+        md += "\n## Against the limit, per scenario\n\n" + against_limit_markdown(rows)
+        md += "\n" + beyond_airframe_markdown(rows)
     md += "\n## Feasibility: the car against the airframe\n\n" + feasibility_markdown(results)
     outputs = [
         ("results.md", md),

@@ -31,6 +31,7 @@ MAVLINK_ANSWER_TIMEOUT_S = 2.0  # lockstep: a loaded machine slows the run, it d
 WALL_TIMEOUT_MAX_S = (60.0, 10.0)  # tracker.link_timeout_s, state_timeout_s: their largest values
 SOLVER_BUDGET_MAX_MS = 1000.0  # predictive.solver_budget_ms: its largest value
 TRUTH_DT_S = 0.02  # the car's track is sampled at the plant's step for its peaks
+LIMIT = "limit"  # the law name of the limit's runs (companion.evaluation.limit_flight): no law flies them
 
 
 @dataclass(frozen=True, slots=True, order=True)
@@ -195,6 +196,11 @@ def fly(spec: RunSpec, trace: Trace | None = None) -> RunResult:
     sc = scenario_for(spec)
     cfg = run_config(spec, sc)
     report = fly_mavlink(spec, sc, cfg) if spec.plant == "mavlink" else fly_models(spec, sc, cfg, trace)
+    return result_of(spec, sc, report)
+
+
+def result_of(spec: RunSpec, sc: Scenario, report: dict[str, Any]) -> RunResult:
+    """A run's measures from the plant's ground-truth report (sim_bridge.report)."""
     d = report["distance_m"]
     tracker = report.get("tracker", {})  # the models' own part of the report
     return RunResult(
