@@ -59,11 +59,21 @@ DISTANCE_WEIGHT = 1.0  # 1/(m^2 s)
 BAND_WEIGHT = 100.0  # 1/(m^2 s)
 POINTING_WEIGHT = 10.0  # 1/(rad^2 s): 0.1 rad of e2 costs as much as 0.3 m of d - R
 VIEW_WEIGHT = 1000.0  # s/m (per m/s^2 of tilt) and 1/(rad s): exact penalties, the view first
+VIEW_QUADRATIC_WEIGHT = 100.0  # s/m^2 and 1/(rad^2 s): on top, so that OSQP converges
 SMOOTH_WEIGHT = 1e-3  # 1/((m/s^2)^2 s): only to make the optimum unique
-PROXIMAL_WEIGHT = 0.3  # 1/m^2 per node: how far one SCP step may move the positions
-VIEW_MARGIN_RAD = math.radians(2.0)  # the car this far inside the frame's edges (the truth is known)
+PROXIMAL_WEIGHT = 0.3  # 1/m^2 per node: how far one SCP step wants to move the positions
+TRUST_M = 2.0  # and how far it may: a box on each node's position about the iterate
+VIEW_MARGIN_RAD = math.radians(4.0)  # the car this far inside the frame: the roll a crab adds is not in the rows
 EPS = 1e-3  # OSQP's tolerances, on the change from the iterate (then polished where it can)
 MAX_ITER = 20000
+OSQP_SETTINGS = {
+    "verbose": False,
+    "eps_abs": 1e-3,
+    "eps_rel": 1e-3,
+    "max_iter": 20000,
+    "polishing": True,
+    "warm_starting": True,
+}
 MAX_TILT_RAD = 1.2  # the tilt bound is held at this angle beyond (tan grows without bound)
 MIN_LOS_M = 0.1  # below this the line of sight has no direction to linearise along
 STATES = 8  # per node: (p, v, w) north, (p, v, w) east, psi, omega (inner_loop's model)
@@ -312,8 +322,11 @@ def _accel_terms(
     return cols, vals
 
 
-def _geometry_rows(prob: LimitProblem, c: _Columns, rows: _Rows, g: _Geometry, ref: np.ndarray) -> None:
-    """d and e2 linearised at the iterate; the band's slacks; all slacks non-negative."""
+def _geometry_rows(
+    prob: LimitProblem, c: _Columns, rows: _Rows, g: _Geometry, ref: np.ndarray, trust_m: float
+) -> None:
+    """d and e2 linearised at the iterate; the band's slacks; all slacks non-negative; each
+    node's position within trust_m of the iterate's."""
     k = np.arange(prob.nodes + 1)
     pn, pe = ref[:, PN], ref[:, PE]
     d_const = g.d_m - g.n[:, 0] * pn - g.n[:, 1] * pe
@@ -325,6 +338,8 @@ def _geometry_rows(prob: LimitProblem, c: _Columns, rows: _Rows, g: _Geometry, r
     rows.add([c.d(k), c.s(k, S_HI)], [1.0, -1.0], -np.inf, prob.R_m + prob.R_max_m)
     for i in range(SLACKS):
         rows.add([c.s(k, i)], [1.0], 0.0, np.inf)
+    for i in (PN, PE):  # the trust region: d and the bearing are linear only near the iterate
+        rows.add([c.x(k, i)], [1.0], ref[:, i] - trust_m, ref[:, i] + trust_m)
 
 
 def _tilt_terms(prob: LimitProblem, c: _Columns, k: np.ndarray, ref: np.ndarray, los: np.ndarray) -> tuple:
@@ -385,6 +400,7 @@ def _cost(prob: LimitProblem, c: _Columns) -> tuple[sp.csc_matrix, np.ndarray]:
         diag[c.s(k, i)] = 2.0 * dt * BAND_WEIGHT
     for i in (S_VIEW_HI, S_VIEW_LO, S_FOV):
         q[c.s(k, i)] = dt * VIEW_WEIGHT
+        diag[c.s(k, i)] = 2.0 * dt * VIEW_QUADRATIC_WEIGHT
     D = sp.eye(N) - sp.eye(N, k=-1)  # u_k - u_k-1, u_-1 = 0 (at rest)
     block = sp.kron((2.0 * SMOOTH_WEIGHT / dt) * (D.T @ D), sp.eye(INPUTS)).tocoo()
     smooth = sp.coo_matrix((block.data, (block.row + c.u0, block.col + c.u0)), shape=(c.n, c.n))
@@ -414,7 +430,9 @@ class _ScpSolver:
     """One OSQP problem for every SCP step: the same sparsity, its values, bounds and linear
     cost updated about each new iterate, the last step's duals its warm start. Each QP is for
     the change from the iterate, whose numbers are small, so that OSQP's relative tolerance
-    is tight where it matters."""
+    is tight where it matters. The first step, from the leash (which no airframe can fly),
+    has no trust region and no camera: it makes a flyable iterate; each step after moves the
+    positions by TRUST_M at most, with the camera's rows."""
 
     def __init__(self, prob: LimitProblem, car_n: np.ndarray, car_e: np.ndarray) -> None:
         self.prob, self.car_n, self.car_e = prob, car_n, car_e
@@ -423,28 +441,35 @@ class _ScpSolver:
         self.osqp: osqp.OSQP | None = None
         self.solves: list[tuple[str, int]] = []  # (status, iterations) per step
 
-    def _rows(self, g: _Geometry, ref: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
+    def _rows(
+        self, g: _Geometry, ref: np.ndarray, first: bool
+    ) -> tuple[sp.csc_matrix, np.ndarray, np.ndarray]:
+        """The rows about the iterate; the first step's without a trust region and with the
+        camera's rows relaxed (their bounds infinite, so that the sparsity stays)."""
         prob, c, rows = self.prob, self.c, _Rows()
         _dynamics(prob, c, rows)
         _limits(prob, c, rows)
-        _geometry_rows(prob, c, rows, g, ref)
+        _geometry_rows(prob, c, rows, g, ref, math.inf if first else TRUST_M)
+        camera_from = rows.m
         if prob.camera_kind == "fixed":
             _view_rows(prob, c, rows, g, ref)
-        return rows.matrices(c.n)
+        A, lo, hi = rows.matrices(c.n)
+        if first:
+            lo[camera_from:], hi[camera_from:] = -np.inf, np.inf
+        return A, lo, hi
 
     def step(self, ref: np.ndarray, ref_inputs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One QP about the iterate (ref, ref_inputs): the new states (N + 1, 8) and setpoints (N, 3)."""
         c = self.c
         g = _geometry(ref, self.car_n, self.car_e)
-        A, lo, hi = self._rows(g, ref)
+        A, lo, hi = self._rows(g, ref, first=self.osqp is None)
         z_ref = _iterate_point(c, ref, ref_inputs, g)
         Az = A @ z_ref
         q = self.q + self.P @ z_ref
         if self.osqp is None:
             self.osqp = osqp.OSQP()
             P = sp.triu(self.P + _proximal(c), format="csc")
-            self.osqp.setup(P, q, A, lo - Az, hi - Az, verbose=False, eps_abs=EPS, eps_rel=EPS,
-                            max_iter=MAX_ITER, polishing=True, warm_starting=True)  # fmt: skip
+            self.osqp.setup(P, q, A, lo - Az, hi - Az, **OSQP_SETTINGS)
         else:
             self.osqp.update(q=q, l=lo - Az, u=hi - Az, Ax=A.data)
             self.osqp.warm_start(x=np.zeros(c.n))  # the duals stay the last step's
