@@ -54,6 +54,7 @@ __all__ = ["CAMERAS", "DT_S", "INPUTS", "STATES", "LimitProblem", "LimitTrajecto
 CAMERAS = ("fixed", "pan-tilt")
 DT_S = 0.1  # node spacing: the setpoints are held this long (the laws send every 20 ms)
 POLYGON_SIDES = 16  # inscribed: a vector limit is met to within cos(11.25 deg) = 98.1 %
+BOUND_SHARE = 0.999  # every bound this much inside: the QP meets its rows to OSQP's 1e-3 only
 SCP_ITERATIONS = 6
 DISTANCE_WEIGHT = 1.0  # 1/(m^2 s)
 BAND_WEIGHT = 100.0  # 1/(m^2 s)
@@ -63,7 +64,9 @@ VIEW_QUADRATIC_WEIGHT = 100.0  # s/m^2 and 1/(rad^2 s): on top, so that OSQP con
 SMOOTH_WEIGHT = 1e-3  # 1/((m/s^2)^2 s): only to make the optimum unique
 PROXIMAL_WEIGHT = 0.3  # 1/m^2 per node: how far one SCP step wants to move the positions
 TRUST_M = 2.0  # and how far it may: a box on each node's position about the iterate
-VIEW_MARGIN_RAD = math.radians(4.0)  # the car this far inside the frame: the roll a crab adds is not in the rows
+VIEW_MARGIN_RAD = math.radians(
+    4.0
+)  # the car this far inside the frame: the roll a crab adds is not in the rows
 EPS = 1e-3  # OSQP's tolerances, on the change from the iterate (then polished where it can)
 MAX_ITER = 20000
 OSQP_SETTINGS = {
@@ -206,7 +209,8 @@ def _face_normals() -> np.ndarray:
     return np.column_stack((np.cos(a), np.sin(a)))
 
 
-INRADIUS = math.cos(math.pi / POLYGON_SIDES)
+# The polygon's vertices are on the circle: all of it is held a little inside.
+INRADIUS = BOUND_SHARE * math.cos(math.pi / POLYGON_SIDES)
 
 
 def _car_at_nodes(prob: LimitProblem) -> tuple[np.ndarray, np.ndarray]:
@@ -302,7 +306,8 @@ def _limits(prob: LimitProblem, c: _Columns, rows: _Rows) -> None:
             rows.add([col[:1] for col in cols], vals, -np.inf, jerk)
             prev_cols, _ = _accel_terms(c, prev - 1, acc_c, acc_d, nn, ne)
             rows.add([col[1:] for col in cols] + prev_cols, vals + [-v for v in vals], -np.inf, jerk)
-    yaw_rate, yaw_step = lp.max_yaw_rate_rad_s, lp.max_yaw_accel_rad_s2 * DT_S
+    yaw_rate = BOUND_SHARE * lp.max_yaw_rate_rad_s
+    yaw_step = BOUND_SHARE * lp.max_yaw_accel_rad_s2 * DT_S
     rows.add([c.u(k, UR)], [1.0], -yaw_rate, yaw_rate)
     rows.add([c.u(0, UR)], [1.0], -yaw_step, yaw_step)
     rows.add([c.u(prev, UR), c.u(prev - 1, UR)], [1.0, -1.0], -yaw_step, yaw_step)
