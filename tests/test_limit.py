@@ -235,3 +235,19 @@ def test_the_default_configuration_is_a_fixed_camera_for_the_limit(tmp_path: Pat
     pan_tilt = replace(spec, config=PAN_TILT)
     assert load_config(PAN_TILT).tracker.gimbal == "track"
     assert problem_for(sc, run_config(pan_tilt, sc), "px4", TRACK_DT_S).camera_kind == "pan-tilt"
+
+
+def test_eval_command_with_limit_writes_its_row_and_the_ratios(tmp_path: Path) -> None:
+    from companion.commands import cli
+
+    (tmp_path / "suite").mkdir()
+    (tmp_path / "suite" / "limit-short.toml").write_text(SHORT, encoding="utf-8")
+    out = tmp_path / "out"
+    argv = ["eval", "--suite", str(tmp_path / "suite"), "--laws", "paper", "--airframes", "5", "--limit"]
+    argv += ["--seeds", "2", "--jobs", "1", "--source", "oracle", "--config", PAN_TILT, "--no-figures"]
+    assert cli.main([*argv, "--out", str(out), "--quiet"]) == 0
+    md = (out / "results.md").read_text(encoding="utf-8")
+    assert "| 5 | limit-short | limit | 100.0 |" in md
+    assert "## Against the limit, per scenario" in md
+    assert "| 5 | limit-short | paper |" in md.split("## Against the limit, per scenario")[1]
+    assert "The limit keeps the car on every scenario." in md
