@@ -64,11 +64,9 @@ VIEW_QUADRATIC_WEIGHT = 100.0  # s/m^2 and 1/(rad^2 s): on top, so that OSQP con
 SMOOTH_WEIGHT = 1e-3  # 1/((m/s^2)^2 s): only to make the optimum unique
 PROXIMAL_WEIGHT = 0.3  # 1/m^2 per node: how far one SCP step wants to move the positions
 TRUST_M = 2.0  # and how far it may: a box on each node's position about the iterate
-VIEW_MARGIN_RAD = math.radians(
-    4.0
-)  # the car this far inside the frame: the roll a crab adds is not in the rows
-EPS = 1e-3  # OSQP's tolerances, on the change from the iterate (then polished where it can)
-MAX_ITER = 20000
+# The car this far inside the frame's edges: the roll a crab adds is not in the view rows.
+VIEW_MARGIN_RAD = math.radians(4.0)
+# OSQP's tolerances are on the change from the iterate (then polished where it can be).
 OSQP_SETTINGS = {
     "verbose": False,
     "eps_abs": 1e-3,
