@@ -28,8 +28,8 @@ mount's rate and tilt limits.
 What it assumes: the car's whole path is known in advance (no estimator, no latency, no
 noise); the autopilot flies exactly its linear model (the model's fit errors, 0.27 m/s RMS on
 PX4, 0.72 on ArduPilot, are not in it); the height is held exactly. What it costs: a few
-seconds to a minute per scenario and camera (OSQP, a 30 s scenario has 300 nodes, about 6 k
-variables and 30 k rows).
+seconds to a minute per scenario and camera (OSQP, a 30 s scenario has 300 nodes, about 5 k
+variables and 25 k rows).
 """
 
 from __future__ import annotations
