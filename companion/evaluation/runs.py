@@ -28,6 +28,7 @@ PLANTS = ("models", "mavlink")
 AUTOPILOTS = ("px4", "ardupilot")
 SEARCH_ON_S = 20.0  # how long a spec with search searches where the configuration has search_s = 0
 TRUTH_DT_S = 0.02  # the car's track is sampled at the plant's step for its peaks
+LIMIT = "limit"  # the law name of the limit's runs (companion.evaluation.limit_flight): no law flies them
 
 
 @dataclass(frozen=True, slots=True, order=True)
@@ -203,6 +204,11 @@ def fly(spec: RunSpec, trace: Trace | None = None) -> RunResult:
     sc = scenario_for(spec)
     cfg = run_config(spec, sc)
     report = fly_mavlink(spec, sc, cfg) if spec.plant == "mavlink" else fly_models(spec, sc, cfg, trace)
+    return result_of(spec, sc, report)
+
+
+def result_of(spec: RunSpec, sc: Scenario, report: dict[str, Any]) -> RunResult:
+    """A run's measures from the plant's ground-truth report (sim_bridge.report)."""
     d = report["distance_m"]
     tracker = report.get("tracker", {})  # the models' own part of the report
     return RunResult(
