@@ -46,7 +46,8 @@ class World:
     def step(self, t_s: float, dt_s: float) -> None:
         """Physics from t_s over dt_s: the autopilot (failsafes, mode, airframe), gimbal, target."""
         self.autopilot.step(t_s, dt_s)
-        self.gimbal.step(dt_s, self.vehicle.state.yaw)
+        st = self.vehicle.state
+        self.gimbal.step(dt_s, st.roll, st.pitch, st.yaw)
         self.target.step(dt_s)
 
     def observe(self, t_s: float) -> Sample:

@@ -15,7 +15,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sim_bridge import Plant, PlantConfig, load_scenario
 from sim_bridge.autopilot.timing import PX4_SIH
 from sim_bridge.models.camera import Camera, CameraModel, in_view, project
-from sim_bridge.models.gimbal import Gimbal, GimbalPose
+from sim_bridge.models.gimbal import Gimbal, GimbalPose, camera_to_ned
 from sim_bridge.models.target import TargetTruth
 from sim_bridge.models.vehicle import VehicleState
 
@@ -80,18 +80,37 @@ def test_gimbal_slews_at_its_rate_limit_to_the_commanded_pitch_and_yaw() -> None
     g = Gimbal(0.0, math.radians(45.0))
     assert g.command(math.radians(-90.0), math.radians(30.0), math.nan, math.nan, 0)
     for _ in range(25):  # 0.5 s
-        g.step(0.02, 0.0)
+        g.step(0.02, 0.0, 0.0, 0.0)
     assert math.degrees(g.pose.tilt) == pytest.approx(75.0, abs=0.1)  # 60 deg/s
     assert math.degrees(g.pose.pan) == pytest.approx(30.0, abs=0.1)  # reached at 90 deg/s
     for _ in range(25):
-        g.step(0.02, 0.0)
+        g.step(0.02, 0.0, 0.0, 0.0)
     assert math.degrees(g.pose.tilt) == pytest.approx(90.0)
     assert not g.command(math.nan, math.nan, math.nan, math.nan, 0)
     # Earth-frame yaw: the mount turns against the vehicle's heading to hold it.
     g.command(math.nan, math.radians(30.0), math.nan, math.nan, 16)
     for _ in range(100):
-        g.step(0.02, math.radians(20.0))
+        g.step(0.02, 0.0, 0.0, math.radians(20.0))
     assert math.degrees(g.pose.pan) == pytest.approx(10.0, abs=0.1)
+
+
+def test_with_pitch_lock_the_gimbal_holds_the_line_of_sight_against_the_airframes_lean() -> None:
+    """GIMBAL_MANAGER_FLAGS_PITCH_LOCK: the pitch is the horizon's (a stabilising gimbal); the
+    airframe pitched 20 deg nose down and rolled 10 deg, the line of sight stays 45 deg down,
+    30 deg right of the heading. Without the flag the same pitch is the tilt axis's own."""
+    roll, pitch, yaw = math.radians(10.0), math.radians(-20.0), math.radians(50.0)
+    g = Gimbal(0.0, math.radians(45.0))
+    assert g.command(math.radians(-45.0), math.radians(30.0), math.nan, math.nan, 8 | 32)
+    for _ in range(100):  # 2 s: settled at its rates
+        g.step(0.02, roll, pitch, yaw)
+    x, y, z = camera_to_ned(roll, pitch, yaw, g.pose.pan, g.pose.tilt)[:, 0]
+    assert math.degrees(math.atan2(z, math.hypot(x, y))) == pytest.approx(45.0, abs=0.01)
+    assert math.degrees(math.atan2(y, x)) == pytest.approx(80.0, abs=0.01)
+    body = Gimbal(0.0, math.radians(45.0))
+    body.command(math.radians(-45.0), math.radians(30.0), math.nan, math.nan, 32)
+    for _ in range(100):
+        body.step(0.02, roll, pitch, yaw)
+    assert math.degrees(body.pose.tilt) == pytest.approx(45.0)  # the axis's own: 45 deg off the body
 
 
 async def run_with_camera(cam: Camera, duration_s: float = 3.0) -> tuple[Plant, MavClient]:

@@ -105,7 +105,7 @@ def limit_report(
         if prob.camera_kind == "pan-tilt" and i > 0:  # pointed at where the car is now
             pan, tilt = _pointing(vehicle, car)
             gimbal.command(-tilt, pan, math.nan, math.nan, 0)
-            gimbal.step(prob.dt_s, vehicle.yaw)
+            gimbal.step(prob.dt_s, vehicle.roll, vehicle.pitch, vehicle.yaw)
         pose = GimbalPose(gimbal.pose.pan, gimbal.pose.tilt)
         view = in_view(cam, vehicle, pose, car, 0.0)
         truth.record(Sample(car.t_s, "limit", True, True, vehicle, car, view, pose.pan, pose.tilt))

@@ -29,7 +29,7 @@ from companion.estimation.estimator import TargetSource
 from companion.mavlink.decode import gimbal_yaw_in_earth_frame
 from companion.mavlink.flavours import flavour_named, vehicle_mode
 from companion.mavlink.wire import (
-    GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME,
+    GIMBAL_POINT_FLAGS,
     MAV_FRAME_BODY_NED,
     RESULT_NAMES,
     TYPE_MASK_VEL_YAWRATE,
@@ -232,9 +232,7 @@ class ModelPlant:
                 manager = ev.GimbalManager(COMPID_GIMBAL, *MANAGER_RANGES_RAD)
                 self._execute(self.tracker.on_gimbal_manager(manager), t)
             elif isinstance(a, act.GimbalPoint) and self.scenario.camera.gimbal:
-                self.world.gimbal.command(
-                    a.pitch_rad, a.yaw_rad, math.nan, math.nan, GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME
-                )
+                self.world.gimbal.command(a.pitch_rad, a.yaw_rad, math.nan, math.nan, GIMBAL_POINT_FLAGS)
 
     def _answer_params(self, names: tuple[str, ...], t: float) -> None:
         """PARAM_REQUEST_READ: a PARAM_VALUE for each name the autopilot has (the server's)."""

@@ -42,8 +42,8 @@ from companion.mavlink.backend import LinkBackend, OnEvent
 from companion.mavlink.flavours import MAV_CMD_DO_SET_MODE, Flavour
 from companion.mavlink.pymavlink_backend import MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE
 from companion.mavlink.wire import (
-    GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME,
     GIMBAL_MANAGER_INFORMATION_ID,
+    GIMBAL_POINT_FLAGS,
     MAV_CMD_REQUEST_MESSAGE,
     RESULT_NAMES,
 )
@@ -230,7 +230,7 @@ class MavsdkBackend(LinkBackend):
         self._send(
             "GIMBAL_MANAGER_SET_PITCHYAW",
             {"target_system": vc.sysid, "target_component": vc.compid,
-             "flags": GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME, "gimbal_device_id": 0,
+             "flags": GIMBAL_POINT_FLAGS, "gimbal_device_id": 0,
              "pitch": gp.pitch_rad, "yaw": gp.yaw_rad, "pitch_rate": None, "yaw_rate": None},
         )  # fmt: skip
 

@@ -16,8 +16,8 @@ from companion.config import Config
 from companion.mavlink.backend import LinkBackend, OnEvent
 from companion.mavlink.flavours import MAV_CMD_DO_SET_MODE, Flavour
 from companion.mavlink.wire import (
-    GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME,
     GIMBAL_MANAGER_INFORMATION_ID,
+    GIMBAL_POINT_FLAGS,
     MAV_CMD_REQUEST_MESSAGE,
     MAV_FRAME_BODY_NED,
     RESULT_NAMES,
@@ -206,7 +206,7 @@ class PymavlinkBackend(LinkBackend):
             mavlink2.MAVLink_gimbal_manager_set_pitchyaw_message(
                 vc.sysid,
                 self.gimbal_compid,
-                GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME,
+                GIMBAL_POINT_FLAGS,
                 0,
                 gp.pitch_rad,
                 gp.yaw_rad,

@@ -18,6 +18,14 @@ MAV_FRAME_BODY_NED = mavlink2.MAV_FRAME_BODY_NED
 # SET_POSITION_TARGET_LOCAL_NED: velocity and yaw rate only (position, acceleration, yaw ignored).
 TYPE_MASK_VEL_YAWRATE = 0x05C7
 GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME = mavlink2.GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME
+# GIMBAL_MANAGER_SET_PITCHYAW as QGroundControl points a gimbal: the pitch relative to the
+# horizon (a stabilising gimbal holds it; PX4's manager reads the pitch in the body frame
+# without PITCH_LOCK), the yaw relative to the vehicle's heading.
+GIMBAL_POINT_FLAGS = (
+    mavlink2.GIMBAL_MANAGER_FLAGS_ROLL_LOCK
+    | mavlink2.GIMBAL_MANAGER_FLAGS_PITCH_LOCK
+    | GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME
+)
 MAV_CMD_REQUEST_MESSAGE = mavlink2.MAV_CMD_REQUEST_MESSAGE
 GIMBAL_MANAGER_INFORMATION_ID = mavlink2.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION
 _RESULTS = mavlink2.enums["MAV_RESULT"]
@@ -28,6 +36,7 @@ RESULT_NAMES[6] = "CANCELLED"  # MAVLink's, newer than this pymavlink's dialect
 __all__ = [
     "GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME",
     "GIMBAL_MANAGER_INFORMATION_ID",
+    "GIMBAL_POINT_FLAGS",
     "MAV_CMD_REQUEST_MESSAGE",
     "MAV_FRAME_BODY_NED",
     "RESULT_NAMES",

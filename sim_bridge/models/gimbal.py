@@ -1,10 +1,15 @@
 """The pan-tilt mount: two rate-limited axes fixed to the airframe. Pure, no I/O.
 
-Like the paper's camera it is not stabilised: pan and tilt are relative to the airframe, so
-the camera looks where the vehicle's roll, pitch and yaw point it (see `camera_to_ned`).
-Commands follow GIMBAL_MANAGER_SET_PITCHYAW semantics (pitch negative down, NaN = ignore,
-a rate alone is a rate command); yaw is relative to the vehicle's heading unless the flags ask
-for the earth frame (GIMBAL_MANAGER_FLAGS_YAW_LOCK / _YAW_IN_EARTH_FRAME).
+Pan and tilt are relative to the airframe, so the camera looks where the vehicle's roll, pitch
+and yaw and the two axes point it (see `camera_to_ned`). Commands follow
+GIMBAL_MANAGER_SET_PITCHYAW semantics (pitch negative down, NaN = ignore, a rate alone is a rate
+command); yaw is relative to the vehicle's heading unless the flags ask for the earth frame
+(GIMBAL_MANAGER_FLAGS_YAW_LOCK / _YAW_IN_EARTH_FRAME). With GIMBAL_MANAGER_FLAGS_PITCH_LOCK the
+pitch is relative to the horizon, as a stabilising gimbal holds it (PX4's and ArduPilot's
+managers, QGroundControl's commands): the axes are then driven, at their rates, to the angles
+that put the line of sight at that pitch and heading whatever the airframe's roll and pitch
+(two axes cannot undo a roll about the line of sight itself, which moves the image, not the
+line). Without it the pitch is the tilt axis's own, as on the paper's unstabilised mount.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ TILT_MAX_RAD = math.radians(90.0)  # straight down
 # (vehicle frame) min/max, rad.
 MANAGER_RANGES_RAD = (-TILT_MAX_RAD, -TILT_MIN_RAD, -math.pi, math.pi)
 FLAGS_EARTH_YAW = 16 | 64  # GIMBAL_MANAGER_FLAGS_YAW_LOCK | GIMBAL_MANAGER_FLAGS_YAW_IN_EARTH_FRAME
+FLAG_PITCH_LOCK = 8  # GIMBAL_MANAGER_FLAGS_PITCH_LOCK: the pitch relative to the horizon
 
 
 @dataclass(slots=True)
@@ -42,6 +48,7 @@ class Gimbal:
         self._pan_target: float | None = pan_rad
         self._earth_yaw_target: float | None = None
         self._tilt_target: float | None = tilt_rad
+        self._horizon_pitch_target: float | None = None  # PITCH_LOCK: up positive, rad
         self._pan_rate_cmd = 0.0
         self._tilt_rate_cmd = 0.0
 
@@ -52,7 +59,10 @@ class Gimbal:
         vals = (pitch_rad, yaw_rad, pitch_rate, yaw_rate)
         if any(math.isinf(v) for v in vals) or all(math.isnan(v) for v in vals):
             return False
-        if math.isfinite(pitch_rad):
+        self._horizon_pitch_target = None
+        if math.isfinite(pitch_rad) and flags & FLAG_PITCH_LOCK:
+            self._tilt_target, self._horizon_pitch_target = None, pitch_rad
+        elif math.isfinite(pitch_rad):
             self._tilt_target = min(max(-pitch_rad, TILT_MIN_RAD), TILT_MAX_RAD)
         elif math.isfinite(pitch_rate):
             self._tilt_target, self._tilt_rate_cmd = None, -pitch_rate
@@ -66,21 +76,40 @@ class Gimbal:
             self._pan_rate_cmd = yaw_rate
         return True
 
-    def step(self, dt_s: float, vehicle_yaw_rad: float) -> None:
+    def step(self, dt_s: float, roll_rad: float, pitch_rad: float, yaw_rad: float) -> None:
+        """The axes slewed toward their targets for dt_s, the airframe at this attitude."""
         p = self.pose
         if self._earth_yaw_target is not None:
-            pan_target: float | None = math.remainder(self._earth_yaw_target - vehicle_yaw_rad, 2 * math.pi)
+            pan_target: float | None = math.remainder(self._earth_yaw_target - yaw_rad, 2 * math.pi)
         else:
             pan_target = self._pan_target
+        tilt_target = self._tilt_target
+        if self._horizon_pitch_target is not None:
+            heading = yaw_rad + (pan_target if pan_target is not None else p.pan)
+            pan_target, tilt_target = _axes_for(
+                self._horizon_pitch_target, heading, roll_rad, pitch_rad, yaw_rad
+            )
         if pan_target is not None:
             want = math.remainder(pan_target - p.pan, 2 * math.pi) / dt_s
         else:
             want = self._pan_rate_cmd
         p.pan_rate = min(max(want, -MAX_PAN_RATE_RAD_S), MAX_PAN_RATE_RAD_S)
         p.pan = math.remainder(p.pan + p.pan_rate * dt_s, 2 * math.pi)
-        want = (self._tilt_target - p.tilt) / dt_s if self._tilt_target is not None else self._tilt_rate_cmd
+        want = (tilt_target - p.tilt) / dt_s if tilt_target is not None else self._tilt_rate_cmd
         p.tilt_rate = min(max(want, -MAX_TILT_RATE_RAD_S), MAX_TILT_RATE_RAD_S)
         p.tilt = min(max(p.tilt + p.tilt_rate * dt_s, TILT_MIN_RAD), TILT_MAX_RAD)
+
+
+def _axes_for(
+    horizon_pitch_rad: float, heading_rad: float, roll_rad: float, pitch_rad: float, yaw_rad: float
+) -> tuple[float, float]:
+    """The pan and tilt (within the tilt axis's range) that point the line of sight at this
+    pitch above the horizon and this heading, from an airframe at this attitude, rad."""
+    c = math.cos(horizon_pitch_rad)
+    line_ned = np.array([c * math.cos(heading_rad), c * math.sin(heading_rad), -math.sin(horizon_pitch_rad)])
+    x, y, z = body_to_ned(roll_rad, pitch_rad, yaw_rad).T @ line_ned
+    tilt = math.atan2(z, math.hypot(x, y))
+    return math.atan2(y, x), min(max(tilt, TILT_MIN_RAD), TILT_MAX_RAD)
 
 
 def rot_z(a: float) -> np.ndarray:
