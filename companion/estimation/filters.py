@@ -1,7 +1,8 @@
 """The two filter banks of the target estimator, built on filterpy. Pure: no I/O, no clock.
 
-- ``ImmTrack``: filterpy's IMMEstimator over the Cartesian state [n, e, vn, ve, omega],
-  mixing one near-constant-velocity mode (omega forced to 0) with coordinated-turn modes.
+- ``ImmTrack``: the IMM of filterpy's IMMEstimator over the Cartesian state
+  [n, e, vn, ve, omega], mixing one near-constant-velocity mode (omega forced to 0) with
+  coordinated-turn modes, its modes stacked and stepped together (its docstring says why).
 - ``CtrvTrack``: filterpy's UnscentedKalmanFilter on the polar CTRV state
   [n, e, psi, v, omega], with the heading wrapped in its mean, residual and state addition.
 
@@ -22,12 +23,12 @@ from dataclasses import dataclass
 
 import numpy as np
 from filterpy.kalman import (
-    IMMEstimator,
     KalmanFilter,
     MerweScaledSigmaPoints,
     UnscentedKalmanFilter,
     unscented_transform,
 )
+from numpy.typing import NDArray
 
 from companion.estimation.motion_models import (
     OMEGA,
@@ -109,98 +110,154 @@ class CvFilter(_ClosedFormLikelihoodKF):
         super().predict(F=cv_transition_matrix(self.dt_s), Q=Qm)
 
 
-class CtFilter(_ClosedFormLikelihoodKF):
-    """Coordinated-turn mode, an EKF: filterpy's KalmanFilter.predict is linear (x = F x), so
-    the prediction is replaced by the exact arc with its Jacobian; the update stays linear."""
-
-    def __init__(self, noise: ModelNoise, yaw_accel_psd_rad2_s3: float) -> None:
-        super().__init__(dim_x=5, dim_z=2)
-        self.noise = noise
-        self.yaw_accel_psd_rad2_s3 = yaw_accel_psd_rad2_s3
-        self.dt_s = 0.0
-
-    def predict(self, u: None = None, B: None = None, F: None = None, Q: None = None) -> None:
-        x1, Fj = ct_transition(self.x, self.dt_s)
-        limit = self.noise.max_yaw_rate_rad_s
-        x1[OMEGA] = min(max(x1[OMEGA], -limit), limit)
-        self.F = Fj
-        self.Q = cartesian_process_noise(self.dt_s, self.noise.ct_accel_psd_m2_s3, self.yaw_accel_psd_rad2_s3)
-        self.x = x1
-        self.P = _symmetric(Fj @ self.P @ Fj.T + self.Q)
-        self.x_prior = self.x.copy()
-        self.P_prior = self.P.copy()
-
-
 class ImmTrack:
     """IMM over CV + CT modes on [n, e, vn, ve, omega]; speed, course and turn rate are read
-    from the mixed estimate."""
+    from the mixed estimate.
+
+    The algorithm is filterpy's IMMEstimator over CvFilter and CtFilter, step for step and in
+    its names (mu, M, cbar, omega, likelihood): the mixing, each mode's predict (CvFilter's
+    F x, CtFilter's exact arc and Jacobian), each mode's KalmanFilter.update (Joseph form, the
+    closed-form likelihood), the mode probabilities and the combined estimate. Why it is not
+    those objects: they take the modes one at a time in Python (an outer product per pair of
+    modes to mix, four state copies per KalmanFilter.update), and with three modes that
+    bookkeeping was two thirds of an update, 450-650 us against a 300 us budget (issue 22,
+    docs/benchmarks.md). Here the modes are stacked, ``xs`` (n, 5) and ``Ps`` (n, 5, 5), and
+    each step is a few array operations over all of them. tests/test_estimator_imm.py flies
+    it against filterpy's IMMEstimator on the same detections and asks for the same estimates.
+
+    Every step replaces the arrays instead of writing into them, so ``save`` is the references
+    and ``restore`` puts them back: the gate's trial and ``estimate``'s look-ahead copy nothing.
+    """
 
     def __init__(self, noise: ModelNoise) -> None:
         self.noise = noise
-        self.filters: list[CvFilter | CtFilter] = [CvFilter(noise)] + [
-            CtFilter(noise, q) for q in noise.ct_yaw_accel_psd_rad2_s3
-        ]
-        n_modes = len(self.filters)
+        yaw_psds = noise.ct_yaw_accel_psd_rad2_s3
+        n_modes = 1 + len(yaw_psds)  # mode 0 is CV, then one CT mode per yaw-acceleration PSD
         stay = noise.mode_stay_probability
-        self._M = np.full((n_modes, n_modes), (1.0 - stay) / (n_modes - 1))
-        np.fill_diagonal(self._M, stay)
-        self.imm: IMMEstimator | None = None
+        self.M = np.full((n_modes, n_modes), (1.0 - stay) / (n_modes - 1))
+        np.fill_diagonal(self.M, stay)
+        self._accel_psd = np.array([noise.cv_accel_psd_m2_s3] + [noise.ct_accel_psd_m2_s3] * len(yaw_psds))
+        self._yaw_psd = np.array(yaw_psds)
+        self.mu = np.full(n_modes, 1.0 / n_modes)
+        self.cbar, self.omega = self._mixing_probabilities(self.mu)
+        self._eyes = np.tile(np.eye(5), (n_modes, 1, 1))
+        self.xs = np.zeros((n_modes, 5))
+        self.Ps = np.zeros((n_modes, 5, 5))
+        self.x, self.P = np.zeros(5), np.zeros((5, 5))
 
     def initialise(self, x: Vector, P: Matrix) -> None:
-        for f in self.filters:
-            f.x = x.copy()
-            f.P = P.copy()
-        n_modes = len(self.filters)
-        self.imm = IMMEstimator(self.filters, np.full(n_modes, 1.0 / n_modes), self._M)
+        n_modes = self.M.shape[0]
+        self.mu = np.full(n_modes, 1.0 / n_modes)
+        self.cbar, self.omega = self._mixing_probabilities(self.mu)
+        self.xs = np.tile(x, (n_modes, 1))
+        self.Ps = np.tile(P, (n_modes, 1, 1))
+        self.x, self.P = self._combined(self.mu, self.xs, self.Ps)
+
+    def _mixing_probabilities(self, mu: Vector) -> tuple[Vector, Matrix]:
+        """cbar[j] = P(mode j next), omega[i, j] = P(mode i now | mode j next)."""
+        cbar = mu @ self.M
+        return cbar, self.M * mu[:, None] / cbar
+
+    @staticmethod
+    def _combined(w: Vector, xs: Matrix, Ps: NDArray[np.float64]) -> tuple[Vector, Matrix]:
+        """The Gaussian mixture's mean and covariance, weights w over the modes."""
+        x = w @ xs
+        d = xs - x
+        return x, (d.T * w) @ d + (w @ Ps.reshape(w.size, 25)).reshape(5, 5)
 
     def predict(self, dt_s: float) -> None:
-        for f in self.filters:
-            f.dt_s = dt_s
-        assert self.imm is not None
-        self.imm.predict()
+        """IMMEstimator.predict: mix, then each mode's own prediction, then combine with mu."""
+        w = self.omega  # w[i, j]: mode i's share in mode j's starting point
+        x0 = w.T @ self.xs  # (n, 5): mode j's mixed start
+        d = self.xs[None, :, :] - x0[:, None, :]  # d[j, i] = x_i - x0_j
+        n_modes = w.shape[0]
+        P0 = (d.transpose(0, 2, 1) * w.T[:, None, :]) @ d + (w.T @ self.Ps.reshape(n_modes, 25)).reshape(
+            n_modes, 5, 5
+        )
+        xs = np.empty_like(x0)
+        Fs = np.empty_like(P0)
+        Fs[0] = cv_transition_matrix(dt_s)  # CvFilter: x = F x, omega forced to 0
+        xs[0] = Fs[0] @ x0[0]
+        limit = self.noise.max_yaw_rate_rad_s
+        for j in range(1, xs.shape[0]):  # CtFilter: the exact arc and its Jacobian
+            xs[j], Fs[j] = ct_transition(x0[j], dt_s)
+        xs[1:, OMEGA] = np.minimum(np.maximum(xs[1:, OMEGA], -limit), limit)
+        Q = self._process_noise(dt_s)
+        self.xs = xs
+        self.Ps = _symmetric_stack(Fs @ P0 @ Fs.transpose(0, 2, 1) + Q)
+        self.x, self.P = self._combined(self.mu, xs, self.Ps)
+
+    def _process_noise(self, dt_s: float) -> NDArray[np.float64]:
+        """Each mode's Q: cartesian_process_noise with its PSDs; CV's omega variance is fixed."""
+        unit = cartesian_process_noise(dt_s, 1.0, 0.0)
+        Q = self._accel_psd[:, None, None] * unit
+        Q[0, OMEGA, OMEGA] = self.noise.cv_omega_sigma_rad_s**2
+        Q[1:, OMEGA, OMEGA] = self._yaw_psd * dt_s
+        return Q
 
     def innovation(self, with_velocity: bool, R: Matrix) -> tuple[Vector, Matrix]:
-        assert self.imm is not None
-        H = measurement_matrix(with_velocity)
-        return H @ self.imm.x, H @ self.imm.P @ H.T + R
+        k = 4 if with_velocity else 2  # H = measurement_matrix(with_velocity): the first k states
+        return self.x[:k], self.P[:k, :k] + R
 
     def mode_innovations(self, with_velocity: bool, R: Matrix) -> Iterator[tuple[Vector, Matrix]]:
         """Each mode's predicted measurement and its covariance (the modes' own gates), the
         likeliest mode first, each computed only when asked for."""
-        assert self.imm is not None
-        H = measurement_matrix(with_velocity)
-        for i in np.argsort(-self.imm.mu, kind="stable"):
-            f = self.filters[i]
-            yield H @ f.x, H @ f.P @ H.T + R
+        k = 4 if with_velocity else 2
+        for i in np.argsort(-self.mu, kind="stable"):
+            yield self.xs[i, :k], self.Ps[i, :k, :k] + R
 
     def update(self, z: Vector, R: Matrix) -> None:
-        H = measurement_matrix(z.size == 4)
-        for f in self.filters:
-            f.H, f.R, f.dim_z = H, R, z.size
-        assert self.imm is not None
-        self.imm.update(z)
+        """IMMEstimator.update: each mode's KalmanFilter.update, the mode probabilities from
+        their likelihoods, the combined estimate; then omega clipped and P made symmetric."""
+        k = z.size  # H selects the first k states: H x = x[:k], P H' = P[:, :, :k]
+        y = z - self.xs[:, :k]
+        PHT = self.Ps[:, :, :k]
+        S = self.Ps[:, :k, :k] + R
+        SI = np.linalg.inv(S)
+        K = PHT @ SI
+        xs = self.xs + (K @ y[:, :, None])[:, :, 0]
+        I_KH = self._eyes.copy()
+        I_KH[:, :, :k] -= K
+        Kt = K.transpose(0, 2, 1)
+        Ps = I_KH @ self.Ps @ I_KH.transpose(0, 2, 1) + K @ R @ Kt
+        mu = self.cbar * _likelihoods(y, S, SI)
+        mu /= np.sum(mu)
+        self.mu = mu
+        self.cbar, self.omega = self._mixing_probabilities(mu)
+        x, P = self._combined(mu, xs, Ps)
         limit = self.noise.max_yaw_rate_rad_s
-        for f in self.filters:
-            f.x[OMEGA] = min(max(f.x[OMEGA], -limit), limit)
-            f.P = _symmetric(f.P)
-        self.imm.P = _symmetric(self.imm.P)
+        xs[:, OMEGA] = np.minimum(np.maximum(xs[:, OMEGA], -limit), limit)
+        self.xs, self.Ps = xs, _symmetric_stack(Ps)
+        self.x, self.P = x, _symmetric(P)
 
-    def save(self) -> list[tuple[Vector, Matrix]]:
-        assert self.imm is not None
-        return [(f.x.copy(), f.P.copy()) for f in self.filters] + [(self.imm.x.copy(), self.imm.P.copy())]
+    def save(self) -> tuple[object, ...]:
+        return self.xs, self.Ps, self.x, self.P, self.mu, self.cbar, self.omega
 
-    def restore(self, saved: list[tuple[Vector, Matrix]]) -> None:
-        assert self.imm is not None
-        for f, (x, P) in zip(self.filters, saved[:-1], strict=True):
-            f.x, f.P = x, P
-        self.imm.x, self.imm.P = saved[-1]
+    def restore(self, saved: tuple[object, ...]) -> None:
+        self.xs, self.Ps, self.x, self.P, self.mu, self.cbar, self.omega = saved  # type: ignore[assignment]
 
     def cartesian(self) -> tuple[Vector, Matrix]:
-        assert self.imm is not None
-        return self.imm.x, self.imm.P
+        return self.x, self.P
 
     def polar(self) -> tuple[Vector, Matrix]:
         return cartesian_to_polar(*self.cartesian())
+
+
+def _symmetric_stack(Ps: NDArray[np.float64]) -> NDArray[np.float64]:
+    return 0.5 * (Ps + Ps.transpose(0, 2, 1))
+
+
+def _likelihoods(y: Matrix, S: NDArray[np.float64], SI: NDArray[np.float64]) -> Vector:
+    """Each mode's Gaussian likelihood of its innovation y (n, k) with covariance S: the
+    closed form of _ClosedFormLikelihoodKF.likelihood, for all modes at once."""
+    d2 = np.einsum("ni,nij,nj->n", y, SI, y)
+    if y.shape[1] == 2:
+        det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
+        logdet = np.log(np.maximum(det, sys.float_info.min))
+    else:
+        logdet = np.linalg.slogdet(S)[1]
+    value = np.exp(-0.5 * (d2 + logdet + y.shape[1] * _LOG_2PI))
+    return np.maximum(value, sys.float_info.min)
 
 
 def _ctrv_mean(sigmas: Matrix, Wm: Vector) -> Vector:
