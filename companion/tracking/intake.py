@@ -9,6 +9,7 @@ counted by its reason.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -33,6 +34,10 @@ class _Pose:
     pose: VehiclePose
 
 
+def _time_of(p: _Pose) -> float:
+    return p.t_s
+
+
 class DetectionIntake:
     """The vehicle's recent poses, the gimbal's attitude and home: what a detection is read against."""
 
@@ -41,6 +46,7 @@ class DetectionIntake:
         self.est = est
         self.counters = counters
         self.poses: deque[_Pose] = deque()
+        self._in_order = True  # the poses' times never decrease (add_pose keeps it known)
         self.gimbal: ev.GimbalAttitude | None = None
         self.gimbal_moves = cfg.tracker.gimbal == "track"  # a gimbal we point (the tracker says)
         self.home: ev.HomePosition | None = None
@@ -54,14 +60,27 @@ class DetectionIntake:
         self.geo_home = detections.Home(h.lat_deg, h.lon_deg, h.alt_m, h.north_m, h.east_m, h.down_m)
 
     def add_pose(self, t_s: float, pose: VehiclePose) -> None:
-        self.poses.append(_Pose(t_s, pose))
-        while self.poses and self.poses[0].t_s < t_s - POSE_HISTORY_S:
-            self.poses.popleft()
+        poses = self.poses
+        if not poses:
+            self._in_order = True
+        elif t_s < poses[-1].t_s:
+            self._in_order = False  # a reordered state: _pose_at looks at them all
+        poses.append(_Pose(t_s, pose))
+        while poses and poses[0].t_s < t_s - POSE_HISTORY_S:
+            poses.popleft()
 
     def _pose_at(self, t_s: float) -> VehiclePose | None:
-        if not self.poses:
+        """The pose nearest in time (the earliest of equals), by bisection while the poses are
+        in time order (the usual case: 100 of them, a detection's at most a few back)."""
+        poses = self.poses
+        if not poses:
             return None
-        return min(self.poses, key=lambda p: abs(p.t_s - t_s)).pose
+        if not self._in_order:
+            return min(poses, key=lambda p: abs(p.t_s - t_s)).pose
+        i = bisect.bisect_left(poses, t_s, key=_time_of)
+        if i == len(poses) or (i > 0 and t_s - poses[i - 1].t_s <= poses[i].t_s - t_s):
+            i = bisect.bisect_left(poses, poses[i - 1].t_s, key=_time_of)  # the earliest of equals
+        return poses[i].pose
 
     def _capture_time(self, vehicle_t_s: float) -> float:
         """CAMERA_TRACKING_* have no time field: the gimbal attitude sent with the frame has
