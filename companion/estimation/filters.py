@@ -144,6 +144,11 @@ class ImmTrack:
         self.xs = np.zeros((n_modes, 5))
         self.Ps = np.zeros((n_modes, 5, 5))
         self.x, self.P = np.zeros(5), np.zeros((5, 5))
+        # caches keyed by the posterior's xs (arrays are replaced, never written into)
+        self._mixed: tuple[Matrix, Matrix, NDArray[np.float64]] | None = None
+        self._last_prediction: (
+            tuple[Matrix, float, tuple[Matrix, NDArray[np.float64], Vector, Matrix]] | None
+        ) = None
 
     def initialise(self, x: Vector, P: Matrix) -> None:
         n_modes = self.M.shape[0]
@@ -166,14 +171,21 @@ class ImmTrack:
         return x, (d.T * w) @ d + (w @ Ps.reshape(w.size, 25)).reshape(5, 5)
 
     def predict(self, dt_s: float) -> None:
-        """IMMEstimator.predict: mix, then each mode's own prediction, then combine with mu."""
-        w = self.omega  # w[i, j]: mode i's share in mode j's starting point
-        x0 = w.T @ self.xs  # (n, 5): mode j's mixed start
-        d = self.xs[None, :, :] - x0[:, None, :]  # d[j, i] = x_i - x0_j
-        n_modes = w.shape[0]
-        P0 = (d.transpose(0, 2, 1) * w.T[:, None, :]) @ d + (w.T @ self.Ps.reshape(n_modes, 25)).reshape(
-            n_modes, 5, 5
-        )
+        """IMMEstimator.predict: mix, then each mode's own prediction, then combine with mu.
+
+        The mixed starts depend on the posterior only, and the look-ahead asks for many
+        predictions of one posterior (each 50 Hz step, and the plausibility check at the very
+        time the update then predicts to): the mixing is done once per posterior, and the last
+        prediction is kept with the time step it was for.
+        """
+        posterior = self.xs
+        last = self._last_prediction
+        if last is not None and last[0] is posterior and last[1] == dt_s:
+            self.xs, self.Ps, self.x, self.P = last[2]
+            return
+        if self._mixed is None or self._mixed[0] is not posterior:
+            self._mixed = (posterior, *self._mixed_starts())
+        _, x0, P0 = self._mixed
         xs = np.empty_like(x0)
         Fs = np.empty_like(P0)
         Fs[0] = cv_transition_matrix(dt_s)  # CvFilter: x = F x, omega forced to 0
@@ -186,6 +198,18 @@ class ImmTrack:
         self.xs = xs
         self.Ps = _symmetric_stack(Fs @ P0 @ Fs.transpose(0, 2, 1) + Q)
         self.x, self.P = self._combined(self.mu, xs, self.Ps)
+        self._last_prediction = (posterior, dt_s, (self.xs, self.Ps, self.x, self.P))
+
+    def _mixed_starts(self) -> tuple[Matrix, NDArray[np.float64]]:
+        """Each mode's mixed start (x0_j, P0_j): the omega[:, j]-weighted mixture of the modes."""
+        w = self.omega  # w[i, j]: mode i's share in mode j's starting point
+        x0 = w.T @ self.xs  # (n, 5)
+        d = self.xs[None, :, :] - x0[:, None, :]  # d[j, i] = x_i - x0_j
+        n_modes = w.shape[0]
+        P0 = (d.transpose(0, 2, 1) * w.T[:, None, :]) @ d + (w.T @ self.Ps.reshape(n_modes, 25)).reshape(
+            n_modes, 5, 5
+        )
+        return x0, P0
 
     def _process_noise(self, dt_s: float) -> NDArray[np.float64]:
         """Each mode's Q: cartesian_process_noise with its PSDs; CV's omega variance is fixed."""
