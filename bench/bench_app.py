@@ -46,6 +46,7 @@ import math
 import os
 import sys
 import time
+from collections.abc import Awaitable, Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -191,14 +192,24 @@ def plant_lag_s(clock: StampingClock) -> list[float]:
 
 
 async def fly_app_process(
-    backend: str, window_s: float, work: Path, lockstep: bool = False
+    backend: str,
+    window_s: float,
+    work: Path,
+    lockstep: bool = False,
+    law: str = "paper",
+    limiter: Callable[[int], Awaitable[dict[str, Any]]] | None = None,
 ) -> dict[str, Any]:
     """The app in its own process against the plant at real time (or in lockstep); the
-    measurements over window_s of plant time."""
+    measurements over window_s of plant time. ``limiter`` runs beside the app (given its pid)
+    from its start to its end; what it returns is the result's ``limiter``."""
     scenario = waiting_target(load_scenario(find_scenario(DEFAULT_SCENARIO)))
     work.mkdir(parents=True, exist_ok=True)
     cfg = work / "app.toml"
-    cfg.write_text(app_config_text(scenario), encoding="utf-8")
+    text = app_config_text(scenario)
+    if law != "paper":
+        assert 'law = "paper"' in text, "the paper config names its law"
+        text = text.replace('law = "paper"', f'law = "{law}"', 1)
+    cfg.write_text(text, encoding="utf-8")
     port = free_udp_port()
     cmd = [sys.executable, "-m", "companion.commands.cli", "run", "--config", str(cfg), "--autopilot", "px4",
            "--connect", f"udpin://127.0.0.1:{port}", "--engage", "--backend", backend]  # fmt: skip
@@ -207,6 +218,7 @@ async def fly_app_process(
         *cmd, stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.STDOUT
     )
     app = psutil.Process(proc.pid)
+    limiting = asyncio.get_running_loop().create_task(limiter(proc.pid)) if limiter is not None else None
     # The plant starts when the app has (its first log line): a loaded machine can take tens of
     # seconds to import the app, and the plant's timeline does not wait at real time.
     listening = asyncio.Event()
@@ -262,6 +274,9 @@ async def fly_app_process(
         flight.cancel()
         if proc.returncode is None:
             proc.terminate()  # SIGTERM: the app's orderly shutdown
+        if limiting is not None:
+            limiting.cancel()  # it lets the app run on (SIGCONT) as it ends
+            limits = await limiting
         rc = await asyncio.wait_for(proc.wait(), 30.0)
         await copier
         await plant.stop()
@@ -292,6 +307,8 @@ async def fly_app_process(
         "refused_setpoints": dict(plant.refused),
         "app_exit_code": rc,
         "machine_busy_percent_of_2_cores": machine_percent,  # everything running, this bench too
+        **({"law": law} if law != "paper" else {}),
+        **({"limiter": limits} if limiting is not None else {}),
     }
 
 
