@@ -10,7 +10,7 @@ import pytest
 from estimator_tracks import detections, lane_change, truth_of
 from filterpy.kalman import IMMEstimator
 
-from companion.estimation.estimator import EstimatorParams
+from companion.estimation.estimator import EstimatorParams, TargetEstimator
 from companion.estimation.filters import CvFilter, ImmTrack, ModelNoise, _ClosedFormLikelihoodKF, _symmetric
 from companion.estimation.motion_models import OMEGA, cartesian_process_noise, ct_transition
 from sim_bridge.models.target import sample_track
@@ -108,3 +108,19 @@ def test_the_stacked_bank_is_filterpys_imm_on_position_and_velocity_detections()
         R[:2, :2], R[2:, 2:] = m.cov_pos, np.eye(2) * 0.25
         measurements.append((m.t_s, np.array([m.north, m.east, *vel]), R))
     _fly_both(measurements)
+
+
+def test_a_look_ahead_before_each_update_leaves_the_filter_bit_for_bit_the_same() -> None:
+    """The intake predicts to a detection's time (plausibility) and the update then predicts to
+    it again; the bank keeps that prediction, and the look-ahead between updates reuses the
+    mixing: neither may change the filter against one that is only updated."""
+    plain, looked = TargetEstimator(EstimatorParams()), TargetEstimator(EstimatorParams())
+    for k, d in enumerate(detections(truth_of("zigzag"), seed=5)):
+        m = d.measurement
+        # the last look-ahead at the update's own time (kept), or past it (not the update's)
+        for t in (m.t_s - 0.03, m.t_s + 0.02, m.t_s) if k % 2 else (m.t_s, m.t_s + 0.02):
+            looked.estimate(t)
+        assert plain.update(m) == looked.update(m)
+        assert plain._track is not None and looked._track is not None
+        (xa, Pa), (xb, Pb) = plain._track.bank.cartesian(), looked._track.bank.cartesian()
+        assert np.array_equal(xa, xb) and np.array_equal(Pa, Pb)
