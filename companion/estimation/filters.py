@@ -114,19 +114,21 @@ class ImmTrack:
     """IMM over CV + CT modes on [n, e, vn, ve, omega]; speed, course and turn rate are read
     from the mixed estimate.
 
-    The algorithm is filterpy's IMMEstimator over CvFilter and CtFilter, step for step and in
-    its names (mu, M, cbar, omega, likelihood): the mixing, each mode's predict (CvFilter's
-    F x, CtFilter's exact arc and Jacobian), each mode's KalmanFilter.update (Joseph form, the
-    closed-form likelihood), the mode probabilities and the combined estimate. Why it is not
-    those objects: they take the modes one at a time in Python (an outer product per pair of
-    modes to mix, four state copies per KalmanFilter.update), and with three modes that
-    bookkeeping was two thirds of an update, 450-650 us against a 300 us budget (issue 22,
-    docs/benchmarks.md). Here the modes are stacked, ``xs`` (n, 5) and ``Ps`` (n, 5, 5), and
-    each step is a few array operations over all of them. tests/test_estimator_imm.py flies
-    it against filterpy's IMMEstimator on the same detections and asks for the same estimates.
+    The algorithm is filterpy's IMMEstimator over a CvFilter and coordinated-turn EKFs on
+    KalmanFilter, step for step and in its names (mu, M, cbar, omega, likelihood): the mixing,
+    each mode's predict (CvFilter's F x, the CT modes' exact arc and Jacobian), each mode's
+    KalmanFilter.update (Joseph form, the closed-form likelihood), the mode probabilities and
+    the combined estimate. Why it is not those objects: they take the modes one at a time in
+    Python (an outer product per pair of modes to mix, four state copies per
+    KalmanFilter.update), and with three modes that bookkeeping was two thirds of an update,
+    450-650 us against a 300 us budget (issue 22, docs/benchmarks.md). Here the modes are
+    stacked, ``xs`` (n, 5) and ``Ps`` (n, 5, 5), and each step is a few array operations over
+    all of them. tests/test_estimator_imm.py flies it against filterpy's IMMEstimator on the
+    same detections and asks for the same estimates.
 
     Every step replaces the arrays instead of writing into them, so ``save`` is the references
-    and ``restore`` puts them back: the gate's trial and ``estimate``'s look-ahead copy nothing.
+    and ``restore`` puts them back: the gate's trial and ``estimate``'s look-ahead copy nothing;
+    and the caches of ``predict`` can be keyed by the posterior's ``xs`` itself.
     """
 
     def __init__(self, noise: ModelNoise) -> None:
