@@ -64,6 +64,16 @@ class ReadParams:
 
 
 @dataclass(frozen=True, slots=True)
+class SendParam:
+    """PARAM_VALUE of one of the app's own parameters (MAV_PARAM_TYPE_REAL32), from its component."""
+
+    name: str
+    value: float
+    index: int
+    count: int
+
+
+@dataclass(frozen=True, slots=True)
 class NamedValues:
     """NAMED_VALUE_FLOAT d, e1, e2 for the GCS."""
 
@@ -117,6 +127,7 @@ Action = (
     | GimbalPoint
     | RequestGimbalInformation
     | ReadParams
+    | SendParam
     | NamedValues
     | Record
 )

@@ -35,7 +35,13 @@ log = logging.getLogger("companion")
 SHUTDOWN_TIMEOUT_S = 5.0  # the hold-mode request at shutdown gets this long, retries included
 # Counted but not errors: messages for other components (a GCS, a camera on the vehicle link),
 # from another address (a router and the SITL both sending), of ids outside the dialect.
-IGNORED = ("rx_filtered_source", "rx_wrong_address", "vehicle_rx_unknown", "rx_detection_wrong_address")
+IGNORED = (
+    "rx_filtered_source",
+    "rx_wrong_address",
+    "vehicle_rx_unknown",
+    "rx_detection_wrong_address",
+    "rx_param_other_component",
+)
 NO_ACK = "no COMMAND_ACK"  # the backends' reason for a command nobody answered
 SILENCE_HINT_S = 5.0  # no autopilot HEARTBEAT this long after the link opened: say what to check
 # MAV_SEVERITY (0 EMERGENCY, 1 ALERT, 2 CRITICAL, 3 ERROR, 4 WARNING, 5 NOTICE, 6 INFO, 7 DEBUG)
@@ -161,6 +167,8 @@ class App:
                     self.backend.request_gimbal_information()
                 case act.ReadParams():
                     self.backend.read_params(a.names)
+                case act.SendParam():
+                    self.backend.param_value(a)
 
     def _spawn(self, coro: Any) -> asyncio.Task[Any]:
         task = asyncio.get_running_loop().create_task(coro)

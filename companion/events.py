@@ -1,10 +1,11 @@
 """What a backend delivers to the tracker: typed, validated values, never raw MAVLink.
 
-Every float here is finite (decode.py drops messages that are not); times are vehicle
-time in seconds (the autopilot's time_boot_ms / 1000) unless named now_s (the shell's clock,
-companion.clocks). Bit fields and enumerations are decoded where they arrive
-(companion.mavlink): modes by name, flags as booleans. The shell's own happenings (bring-up,
-a refused command) are events too.
+Every float here is finite (decode.py drops messages that are not; a PARAM_SET's value is
+None instead, so that its refusal can be answered); times are vehicle time in seconds (the
+autopilot's time_boot_ms / 1000) unless named now_s (the shell's clock, companion.clocks).
+Bit fields and enumerations are decoded where they arrive (companion.mavlink): modes by
+name, flags as booleans. The shell's own happenings (bring-up, a refused command) are events
+too.
 """
 
 from __future__ import annotations
@@ -86,6 +87,30 @@ class ParamValue:
 
     name: str
     value: float
+
+
+@dataclass(frozen=True, slots=True)
+class ParamRequestList:
+    """PARAM_REQUEST_LIST from the vehicle link, addressed to the app's component (or to
+    every component of its system): all of the app's parameters, please."""
+
+
+@dataclass(frozen=True, slots=True)
+class ParamRequestRead:
+    """PARAM_REQUEST_READ addressed to the app's component: by name, or by index (>= 0)."""
+
+    name: str
+    index: int
+
+
+@dataclass(frozen=True, slots=True)
+class ParamSet:
+    """PARAM_SET addressed to the app's component. value None: not a finite number on the
+    wire (the one float here that may not have been, so that its refusal can be answered)."""
+
+    name: str
+    value: float | None
+    real32: bool  # param_type MAV_PARAM_TYPE_REAL32, the only type the app serves
 
 
 @dataclass(frozen=True, slots=True)
@@ -184,6 +209,9 @@ Event = (
     | GimbalAttitude
     | GimbalManager
     | ParamValue
+    | ParamRequestList
+    | ParamRequestRead
+    | ParamSet
     | ImageDetection
     | GeoDetection
     | FollowTarget

@@ -3,7 +3,8 @@
 - the mode machine (modes.ModeMachine): modes, engagement, the link, bring-up;
 - the detection intake (intake.DetectionIntake): detections to the estimator;
 - the control step (control_step.ControlStep): estimate -> law -> limits -> altitude -> setpoint;
-- the gimbal (gimbal.GimbalPointer) and the step's report (report.StepReport).
+- the gimbal (gimbal.GimbalPointer) and the step's report (report.StepReport);
+- the settings a GCS may change in flight (ground_params.GroundParams: TRK_R, TRK_R_MAX, TRK_ALT).
 
 The asyncio shell (companion.app) delivers every event to ``handle`` (vehicle state,
 heartbeat, detections, its own bring-up and refused commands) and ``on_timer`` (its clock),
@@ -29,6 +30,7 @@ from companion.estimation.estimator import EstimatorParams, TargetEstimator, Tar
 from companion.tracking.control_step import ControlStep, Step
 from companion.tracking.counters import TrackerCounters
 from companion.tracking.gimbal import GimbalPointer
+from companion.tracking.ground_params import GroundParams, with_values
 from companion.tracking.intake import DetectionIntake
 from companion.tracking.limit_reading import LimitReading
 from companion.tracking.modes import STREAMING, Mode, ModeMachine
@@ -73,6 +75,7 @@ class Tracker:
         self.too_fast_said = False
         self.too_fast_since_t_s: float | None = None
         self.report = StepReport(cfg, self.counters)
+        self.ground_params = GroundParams(cfg)  # what the GCS may set in flight (TRK_R, ...)
         self.attitude: ev.Attitude | None = None
         self.vehicle_t_s: float | None = None
         self.earlier_t_s: list[float] = []  # states on an earlier timeline since the last normal one
@@ -129,6 +132,12 @@ class Tracker:
                 return self.on_gimbal_manager(e)
             case ev.ParamValue():
                 return self.on_param(e)
+            case ev.ParamRequestList():
+                return self.ground_params.on_list()
+            case ev.ParamRequestRead():
+                return self.ground_params.on_read(e)
+            case ev.ParamSet():
+                return self.ground_params.on_set(e)
             case ev.ImageDetection() | ev.GeoDetection() | ev.FollowTarget():
                 return self.on_detection(e)
             case ev.BringupStarted():
@@ -197,8 +206,20 @@ class Tracker:
             )
         ]
 
+    def _fly_ground_params(self, t_s: float) -> None:
+        """The GCS's settings (companion.tracking.ground_params), flown toward at their slew
+        rates: the law, the approach, the altitude hold and the report take the flown value."""
+        values = self.ground_params.advance(t_s)
+        if values is None:
+            return
+        self.cfg = with_values(self.cfg, values)
+        self.intake.cfg = self.cfg
+        self.report.R = self.cfg.law.R
+        self.control.retune(self.cfg)
+
     def _reconfigure(self, cfg: Config) -> None:
         self.cfg = cfg
+        self.report.R = cfg.law.R
         self.intake.cfg = cfg
         self.intake.gimbal_moves = self.gimbal.moves
         self.control.reconfigure(cfg, self.gimbal.moves, self.vehicle_limits)
@@ -227,6 +248,7 @@ class Tracker:
         self.vehicle_t_s = lp.t_s
         att = self.attitude
         out += self._discover(lp.t_s)
+        self._fly_ground_params(lp.t_s)
         out += self.modes.on_state(now_s, has_attitude=att is not None)
         if att is None:
             return out  # no heading yet: the law cannot run

@@ -72,6 +72,7 @@ class FaultRelay:
         self.counters: Counter[str] = Counter()
         self.rng = random.Random(seed)
         self.tap: Callable[[bytes], None] | None = None  # sees every datagram from the plant
+        self.client_tap: Callable[[bytes], None] | None = None  # and from the client
         self._plant_side = _Side(self, True)
         self._client_side = _Side(self, False)
         self._held: list[bytes] = []
@@ -114,6 +115,8 @@ class FaultRelay:
 
     # --- the two directions --------------------------------------------------------------
     def _to_plant(self, data: bytes) -> None:
+        if self.client_tap is not None:
+            self.client_tap(data)
         if self.faults.cut:
             self.counters["cut"] += 1
             return

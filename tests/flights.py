@@ -75,6 +75,9 @@ class RecordingWire:
     def read_params(self, names: tuple[str, ...]) -> None:
         pass
 
+    def param_value(self, p: Any) -> None:
+        pass
+
 
 def wired_app(cfg: Config, wire: RecordingWire) -> App:
     """The app's shell and tracker on a RecordingWire (no loop: no commands, only what execute sends)."""

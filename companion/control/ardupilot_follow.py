@@ -37,7 +37,7 @@ the target our estimator reports (no FOLLOW_TARGET message delay to project over
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from companion.control import law
 from companion.control.controller import ControlOutput, Covariance, check_finite, line_of_sight, ned_to_body
@@ -231,6 +231,10 @@ class ArduPilotFollow:
     def __init__(self, params: ArduPilotFollowParams) -> None:
         self.p = params
         self.reset()
+
+    def retune(self, params: law.LawParams) -> None:
+        """A new R: the offset behind the lead (FOLL_OFS_X, read each step by AP_Follow too)."""
+        self.p = replace(self.p, offset_behind_m=params.R)
 
     def reset(self) -> None:
         # AP_Follow's estimate of the lead.

@@ -5,6 +5,7 @@ Every tracking law the app can fly (the paper's, the autopilot-style baselines i
 
     ctrl = companion.control.make_controller(name, law_params, limit_params)
     ctrl.reset()                                   # on (re)engage: forget shaping state
+    ctrl.retune(law_params)                        # a setting changed in flight (R): state kept
     out = ctrl.step(own, target, dt_s, target_cov) # once per setpoint (target_cov optional)
     cmd = limits.apply(limits.Command(out.vx, out.vy, out.yaw_rate), prev, dt_s,
                        yaw_change_rad, out.bearing_body_rad, out.distance_m, limit_params)
@@ -78,6 +79,11 @@ class Controller(Protocol):
         """Forget all internal state (call on engage and after a target reacquisition)."""
         ...
 
+    def retune(self, params: law.LawParams) -> None:
+        """Fly with new law parameters from the next step on, keeping the internal state (a
+        setting changed in flight, already slewed by the caller)."""
+        ...
+
     def step(
         self, own: OwnMotion, target: TargetState, dt_s: float, target_cov: Covariance = None
     ) -> ControlOutput:
@@ -123,6 +129,9 @@ class PaperController:
 
     def reset(self) -> None:
         """Nothing to forget: the law is memoryless."""
+
+    def retune(self, params: law.LawParams) -> None:
+        self.params = params
 
     def step(
         self, own: OwnMotion, target: TargetState, dt_s: float, target_cov: Covariance = None

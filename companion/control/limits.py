@@ -103,6 +103,12 @@ class ApproachGate:
         self.active = False
         self._fresh = True  # a track (re)started: decided at the next call
 
+    def retune(self, law_params: LawParams, p: LimitParams) -> None:
+        """A new R or R_max in flight: the band moves, whether the envelope applies is kept."""
+        self.band_out_m = law_params.R + law_params.R_max
+        self.stop_m = law_params.R
+        self.enter_m = self.band_out_m + APPROACH_ENTER_S * p.max_speed_m_s
+
     def restart(self) -> None:
         """A track starts again (reacquired after a loss)."""
         self._fresh = True

@@ -77,6 +77,10 @@ class PaperPlus:
     def reset(self) -> None:
         self._R_eff = self.params.R
 
+    def retune(self, params: law.LawParams) -> None:
+        """A new R: R_eff follows it at R_rate_m_s, as it follows the relief."""
+        self.params = params
+
     def step(
         self, own: OwnMotion, target: TargetState, dt_s: float, target_cov: Covariance = None
     ) -> ControlOutput:

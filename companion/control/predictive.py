@@ -107,6 +107,14 @@ class PredictiveController:
         self._short: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         self.reset()
 
+    def retune(self, params: law.LawParams) -> None:
+        """A new R or R_max: the plan's band and the fall-back law take it at the next step
+        (both read it per step); the plan and the modelled loop state are kept. (theta_max is
+        built into the plan's pattern: not retuned in flight.)"""
+        self.params = params
+        self.fallback_law.retune(params)
+        self.qp.retune(params)
+
     def reset(self) -> None:
         """Forget the plan, the modelled inner-loop state and the last command."""
         self.plan: Plan | None = None  # the last plan (None: none yet, or the last step fell back)

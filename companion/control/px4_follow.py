@@ -37,7 +37,7 @@ at angle 0, a start-up transient that is not what this comparison is about).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from companion.control import law
 from companion.control.controller import ControlOutput, Covariance, check_finite, line_of_sight, ned_to_body
@@ -223,6 +223,10 @@ class Px4Follow:
     def __init__(self, params: Px4FollowParams) -> None:
         self.p = params
         self.reset()
+
+    def retune(self, params: law.LawParams) -> None:
+        """A new R: the follow distance FLW_TGT_DST (PX4 reads it each step too)."""
+        self.p = replace(self.p, flw_tgt_dst_m=params.R)
 
     def reset(self) -> None:
         self._filter = SecondOrderReferenceModel2(

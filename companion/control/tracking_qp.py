@@ -388,6 +388,14 @@ class TrackingQp:
         self._assemble()
         self.reset()
 
+    def retune(self, law_params: law.LawParams) -> None:
+        """New law parameters: the band's bounds and the aim are set per step from them (the
+        pattern built in _soft_rows holds only their places); the view cap's start moves with
+        the band's outer edge."""
+        self.law_params = law_params
+        band_out_m = law_params.R + law_params.R_max
+        self._view_uncapped_from_m = band_out_m + VIEW_UNCAPPED_S * self.limit_params.max_speed_m_s
+
     # ---- the constraint groups, one block per term -------------------------------------------
 
     def _model_rows(self) -> dict[str, _Group]:

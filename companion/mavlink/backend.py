@@ -16,6 +16,9 @@ backend feeds MAVSDK from it through a raw:// connection), so one rule decides w
   camera's messages from there);
 - on a --detections link, detections only from one sender: ``[detections] peer`` or, if that
   is "", the first sender of a detection;
+- parameter requests (decode.PARAM_REQUEST_TYPES) from any sysid (the GCS's 255), but only
+  from that same address and only those addressed to the app's own component (own_sysid,
+  own_compid; a PARAM_REQUEST_LIST also to component 0); never from a --detections link;
 - nothing is ever sent to anyone else (the links send only to their pinned peer).
 
 Every message dropped is counted by reason (``counters()``: rx_filtered_source,
@@ -36,12 +39,19 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from companion import events as ev
-from companion.actions import GimbalPoint, NamedValues, Setpoint
+from companion.actions import GimbalPoint, NamedValues, SendParam, Setpoint
 from companion.clocks import Clock, WallClock
 from companion.config import Config, parse_peer
 from companion.errors import UsageError
 from companion.events import Event
-from companion.mavlink.decode import DETECTION_TYPES, VEHICLE_TYPES, Decoder, SourceFilter
+from companion.mavlink.decode import (
+    DETECTION_TYPES,
+    PARAM_REQUEST_TYPES,
+    VEHICLE_TYPES,
+    Decoder,
+    SourceFilter,
+    addressed_to,
+)
 from companion.mavlink.flavours import Flavour
 from companion.mavlink.link import MavlinkLink
 from companion.mavlink.tlog import TlogWriter
@@ -94,6 +104,9 @@ class Backend(Protocol):
 
     def read_params(self, names: tuple[str, ...]) -> None:
         """PARAM_REQUEST_READ for each name: each answer comes back as a PARAM_VALUE."""
+
+    def param_value(self, p: SendParam) -> None:
+        """PARAM_VALUE of one of the app's own parameters (REAL32), from the app's component."""
 
     def counters(self) -> dict[str, int]:
         """What was received, sent and dropped, by reason."""
@@ -264,6 +277,9 @@ class LinkBackend:
             pinned = addr == self.vehicle.peer
         if pinned:
             self._forward(msg)
+        if t in PARAM_REQUEST_TYPES and pinned:
+            self._on_param_request(msg)
+            return
         if t in VEHICLE_TYPES:
             allowed = autopilot
             reason = "rx_wrong_address"
@@ -283,6 +299,16 @@ class LinkBackend:
             return
         if t == "HEARTBEAT":
             self._on_autopilot_heartbeat()
+        self._deliver(msg)
+
+    def _on_param_request(self, msg: Any) -> None:
+        """A parameter request from the autopilot's address (the GCS's, routed by the autopilot
+        or mavlink-router, or the autopilot's own): delivered if it is for the app's component,
+        else counted (rx_param_other_component: QGC asking the autopilot, say)."""
+        vc = self.cfg.vehicle
+        if not addressed_to(msg, vc.own_sysid, vc.own_compid):
+            self.drops["rx_param_other_component"] += 1
+            return
         self._deliver(msg)
 
     def _on_det_msg(self, msg: Any, addr: Address) -> None:
@@ -320,7 +346,12 @@ class LinkBackend:
         out = {f"vehicle_{k}": v for k, v in self.vehicle.counters.items()}
         if self.det_link is not None:
             out |= {f"detections_{k}": v for k, v in self.det_link.counters.items()}
-        for reason in ("rx_filtered_source", "rx_wrong_address", "rx_detection_wrong_address"):
+        for reason in (
+            "rx_filtered_source",
+            "rx_wrong_address",
+            "rx_detection_wrong_address",
+            "rx_param_other_component",
+        ):
             out[reason] = self.drops[reason]
         if self.det_link is not None:
             out["detections_rx_wrong_address"] = self.drops["detections_rx_wrong_address"]

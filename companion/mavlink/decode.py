@@ -49,6 +49,9 @@ VEHICLE_TYPES = frozenset(
         "PARAM_VALUE",
     }
 )
+# The parameter protocol, from the GCS (or the autopilot) through the vehicle link, to the app's
+# own component: answered with its parameters (companion.tracking.ground_params).
+PARAM_REQUEST_TYPES = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
 DETECTION_TYPES = frozenset(
     {
         "CAMERA_TRACKING_IMAGE_STATUS",
@@ -100,6 +103,22 @@ def gimbal_yaw_in_earth_frame(flags: int) -> bool:
     )
 
 
+def addressed_to(msg: Any, sysid: int, compid: int) -> bool:
+    """A parameter request for this component: its target_system and target_component, or for
+    a PARAM_REQUEST_LIST every component of its system (target_component 0, as QGC asks)."""
+    if msg.target_system != sysid:
+        return False
+    return msg.target_component == compid or (
+        msg.target_component == 0 and msg.get_type() == "PARAM_REQUEST_LIST"
+    )
+
+
+def _param_id(raw: Any) -> str:
+    """A param_id (16 characters, NUL-padded unless it is 16 long) as text."""
+    name = raw if isinstance(raw, str) else bytes(raw).decode("ascii", "replace")
+    return name.split("\0", 1)[0]
+
+
 def ekf_position_ok(flags: int) -> bool:
     """ArduPilot's EKF has an absolute horizontal position and is not in constant-position mode."""
     return bool(flags & EKF_POS_HORIZ_ABS) and not flags & EKF_CONST_POS_MODE
@@ -115,7 +134,7 @@ class Decoder:
         self.counters: Counter[str] = Counter()
         # Looked up once, not by building the method name on every message.
         self._handlers: dict[str, Callable[[Any], ev.Event | None]] = {
-            t: getattr(self, "_" + t.lower()) for t in VEHICLE_TYPES | DETECTION_TYPES
+            t: getattr(self, "_" + t.lower()) for t in VEHICLE_TYPES | DETECTION_TYPES | PARAM_REQUEST_TYPES
         }
 
     def _drop(self, why: str) -> None:
@@ -150,11 +169,24 @@ class Decoder:
         value = m.param_value
         if m.param_type != PARAM_TYPE_REAL32 and self.flavour is not None and self.flavour.name == "px4":
             value = float(struct.unpack("<i", struct.pack("<f", value))[0])
-        name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode("ascii", "replace")
-        name = name.split("\0", 1)[0]
+        name = _param_id(m.param_id)
         if not math.isfinite(value) or not name:
             return None
         return ev.ParamValue(name, float(value))
+
+    def _param_request_list(self, m: Any) -> ev.Event | None:
+        return ev.ParamRequestList()
+
+    def _param_request_read(self, m: Any) -> ev.Event | None:
+        name = _param_id(m.param_id)
+        return ev.ParamRequestRead(name, m.param_index) if name or m.param_index >= 0 else None
+
+    def _param_set(self, m: Any) -> ev.Event | None:
+        name = _param_id(m.param_id)
+        if not name:
+            return None
+        value = float(m.param_value) if math.isfinite(m.param_value) else None
+        return ev.ParamSet(name, value, m.param_type == PARAM_TYPE_REAL32)
 
     def _local_position_ned(self, m: Any) -> ev.Event | None:
         if not (_within(MAX_LOCAL_M, m.x, m.y, m.z) and _within(MAX_SPEED_M_S, m.vx, m.vy, m.vz)):

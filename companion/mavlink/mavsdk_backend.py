@@ -35,7 +35,7 @@ from mavsdk.mavsdk import Configuration, Mavsdk
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 from mavsdk.plugins.offboard import Offboard, VelocityBodyYawspeed
 
-from companion.actions import GimbalPoint, NamedValues, Setpoint
+from companion.actions import GimbalPoint, NamedValues, SendParam, Setpoint
 from companion.clocks import Clock
 from companion.config import Config
 from companion.mavlink.backend import LinkBackend, OnEvent
@@ -245,6 +245,13 @@ class MavsdkBackend(LinkBackend):
         for name in names:
             target = {"target_system": vc.sysid, "target_component": vc.compid}
             self._send("PARAM_REQUEST_READ", target | {"param_id": name, "param_index": -1})
+
+    def param_value(self, p: SendParam) -> None:
+        self._send(
+            "PARAM_VALUE",
+            {"param_id": p.name, "param_value": p.value, "param_type": 9, "param_count": p.count,
+             "param_index": p.index},
+        )  # fmt: skip
 
     def counters(self) -> dict[str, int]:
         return self.counts | super().counters()

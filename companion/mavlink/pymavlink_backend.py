@@ -10,7 +10,7 @@ import asyncio
 import math
 from pathlib import Path
 
-from companion.actions import GimbalPoint, NamedValues, Setpoint
+from companion.actions import GimbalPoint, NamedValues, SendParam, Setpoint
 from companion.clocks import Clock
 from companion.config import Config
 from companion.mavlink.backend import LinkBackend, OnEvent
@@ -32,6 +32,7 @@ MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE = 1001
+PARAM_TYPE_REAL32 = 9  # MAV_PARAM_TYPE_REAL32
 
 
 def stream_intervals(cfg: Config) -> dict[int, float]:
@@ -164,6 +165,10 @@ class PymavlinkBackend(LinkBackend):
         for name in names:
             msg = mavlink2.MAVLink_param_request_read_message(vc.sysid, vc.compid, name.encode(), -1)
             self.vehicle.send(msg)
+
+    def param_value(self, p: SendParam) -> None:
+        msg = mavlink2.MAVLink_param_value_message
+        self.vehicle.send(msg(p.name.encode(), p.value, PARAM_TYPE_REAL32, p.count, p.index))
 
     # ---- streams ---------------------------------------------------------------------
 

@@ -82,6 +82,19 @@ class ControlStep:
         self.controller = self._controller(self.autopilot)
         self.approach = limits.ApproachGate(cfg.law, vehicle_limits)
 
+    def retune(self, cfg: Config) -> None:
+        """A setting changed in flight (companion.tracking.ground_params), already slewed: the
+        law and the approach band take the new R and R_max with their state kept, the altitude
+        hold its new height; a new height also moves a fixed camera's view, for which the law is
+        built again."""
+        altitude_changed = cfg.vehicle.altitude_m != self.cfg.vehicle.altitude_m
+        self.cfg = cfg
+        if altitude_changed and not self.gimbal_moves:
+            self.controller = self._controller(self.autopilot)
+        else:
+            self.controller.retune(cfg.law)
+        self.approach.retune(cfg.law, self.vehicle_limits)
+
     def step(
         self,
         mode: Mode,

@@ -1,0 +1,135 @@
+"""The parameter table a GCS sets in flight (companion.tracking.ground_params), pure: the list,
+the reads, a PARAM_SET range-checked as the config key is, and the slew toward a new R."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import pytest
+
+from companion import events as ev
+from companion.actions import Notice, SendParam
+from companion.config import Config, parse_config
+from companion.errors import UsageError
+from companion.tracker import Tracker, make_estimator
+from companion.tracking.ground_params import APPLY_STEP_M, PARAMS, R_SLEW_M_S, GroundParams, with_values
+
+
+def cfg_with(R: float = 12.0, altitude_m: float = 15.0) -> Config:
+    c = Config()
+    return replace(c, law=replace(c.law, R=R), vehicle=replace(c.vehicle, altitude_m=altitude_m))
+
+
+def sent(actions: list) -> list[SendParam]:
+    return [a for a in actions if isinstance(a, SendParam)]
+
+
+def notices(actions: list) -> list[str]:
+    return [a.text for a in actions if isinstance(a, Notice)]
+
+
+def test_list_is_every_parameter_with_the_configured_value_index_and_count() -> None:
+    out = GroundParams(cfg_with()).on_list()
+    assert [(p.name, p.value, p.index, p.count) for p in out] == [
+        ("TRK_R", 12.0, 0, 3),
+        ("TRK_R_MAX", 5.0, 1, 3),
+        ("TRK_ALT", 15.0, 2, 3),
+    ]
+    assert all(len(p.name) <= 16 for p in PARAMS)
+
+
+def test_read_by_name_and_by_index_and_an_unknown_one_is_not_answered() -> None:
+    g = GroundParams(cfg_with())
+    assert sent(g.on_read(ev.ParamRequestRead("TRK_ALT", -1))) == [SendParam("TRK_ALT", 15.0, 2, 3)]
+    assert sent(g.on_read(ev.ParamRequestRead("", 1))) == [SendParam("TRK_R_MAX", 5.0, 1, 3)]
+    assert g.on_read(ev.ParamRequestRead("MPC_XY_VEL_MAX", -1)) == []
+    assert g.on_read(ev.ParamRequestRead("", 3)) == []
+
+
+def test_set_in_range_is_echoed_with_the_new_value() -> None:
+    g = GroundParams(cfg_with())
+    out = g.on_set(ev.ParamSet("TRK_R", 20.0, True))
+    assert sent(out) == [SendParam("TRK_R", 20.0, 0, 3)]
+    assert notices(out) == ["TRK_R 12 -> 20 m at 1 m/s"]
+    assert sent(g.on_list())[0].value == 20.0
+
+
+@pytest.mark.parametrize(
+    ("name", "value", "real32", "why"),
+    [
+        ("TRK_R", 2000.0, True, "TRK_R=2000 refused: range 0.5..1000 m"),
+        ("TRK_R", 0.1, True, "TRK_R=0.1 refused: range 0.5..1000 m"),
+        ("TRK_ALT", 0.5, True, "TRK_ALT=0.5 refused: range 1..500 m"),
+        ("TRK_R", None, True, "TRK_R=nan refused: not a number"),
+        ("TRK_R", 20.0, False, "TRK_R=20 refused: not REAL32"),
+    ],
+)
+def test_a_refused_set_echoes_the_value_kept_and_says_why(
+    name: str, value: float | None, real32: bool, why: str
+) -> None:
+    g = GroundParams(cfg_with())
+    before = {p.name: p.value for p in g.on_list()}
+    out = g.on_set(ev.ParamSet(name, value, real32))
+    assert [(p.name, p.value) for p in sent(out)] == [(name, before[name])]
+    assert notices(out) == [why] and len(why) <= 50  # one STATUSTEXT
+    assert {p.name: p.value for p in g.on_list()} == before
+
+
+@pytest.mark.parametrize(("name", "value"), [("TRK_R", 1000.5), ("TRK_R", 0.4), ("TRK_ALT", 501.0)])
+def test_the_range_is_the_config_keys_own(name: str, value: float) -> None:
+    """What the table refuses, the config file refuses: one declaration of each range."""
+    key = {"TRK_R": ("law", "R"), "TRK_ALT": ("vehicle", "altitude_m")}[name]
+    with pytest.raises(UsageError):
+        parse_config({key[0]: {key[1]: value}})
+    assert sent(GroundParams(Config()).on_set(ev.ParamSet(name, value, True)))[0].value != value
+
+
+def test_unknown_set_is_said_and_not_answered() -> None:
+    out = GroundParams(Config()).on_set(ev.ParamSet("FOO", 1.0, True))
+    assert sent(out) == [] and notices(out) == ["param FOO: no such parameter"]
+
+
+def test_R_is_slewed_at_its_rate_and_handed_over_in_small_steps() -> None:
+    g = GroundParams(cfg_with(R=10.0))
+    assert g.advance(0.0) is None
+    g.on_set(ev.ParamSet("TRK_R", 15.0, True))
+    handed = []
+    t = 0.0
+    while t < 8.0:
+        t += 0.02
+        v = g.advance(t)
+        if v is not None:
+            handed.append((t, v["TRK_R"]))
+    steps = [b - a for (_, a), (_, b) in zip([(0.0, 10.0), *handed], handed, strict=False)]
+    assert handed[-1][1] == 15.0
+    assert max(steps) <= APPLY_STEP_M + R_SLEW_M_S * 0.02 + 1e-9  # never stepped
+    rates = [(v - 10.0) / t for t, v in handed]
+    assert max(rates) <= R_SLEW_M_S + 1e-6
+    assert handed[-1][0] == pytest.approx(5.0, abs=0.05)  # 5 m at 1 m/s
+
+
+def test_altitude_is_taken_at_once() -> None:
+    g = GroundParams(cfg_with(altitude_m=10.0))
+    g.advance(0.0)
+    g.on_set(ev.ParamSet("TRK_ALT", 25.0, True))
+    assert g.advance(0.02) == {"TRK_R": 12.0, "TRK_R_MAX": 5.0, "TRK_ALT": 25.0}
+
+
+def test_with_values_sets_the_config_keys() -> None:
+    c = with_values(Config(), {"TRK_R": 7.0, "TRK_ALT": 30.0})
+    assert (c.law.R, c.vehicle.altitude_m, c.law.R_max) == (7.0, 30.0, Config().law.R_max)
+
+
+def test_the_tracker_answers_and_its_law_flies_the_slewed_R() -> None:
+    cfg = replace(cfg_with(R=10.0), law_name="paper")
+    t = Tracker(cfg, make_estimator(cfg))
+    assert len(sent(t.handle(ev.ParamRequestList(), 0.0))) == len(PARAMS)
+    t.handle(ev.ParamSet("TRK_R", 14.0, True), 0.0)
+    t.handle(ev.Attitude(0.0, 0.0, 0.0, 0.0), 0.0)
+    for i in range(200):  # 4 s of vehicle state
+        ts = i * 0.02
+        t.handle(ev.LocalPosition(ts, int(ts * 1000), 0.0, 0.0, -10.0, 0.0, 0.0, 0.0), ts)
+    law_R = t.control.controller.params.R  # type: ignore[attr-defined]
+    assert 13.5 <= law_R < 14.0 and law_R == t.cfg.law.R and law_R == t.report.R
+    assert math.isclose(t.control.approach.stop_m, law_R)
