@@ -7,17 +7,29 @@ injects its bytes on the vehicle link and taps what the app sends back).
   parameter at its configured value; one for the autopilot's component is not the app's;
 - PARAM_SET out of range and NaN are refused: PARAM_VALUE of the old value and a STATUSTEXT;
 - PARAM_SET TRK_R within range moves the distance the vehicle flies at to the new R.
+
+And on the backends alone (both; no plant): who is answered. Only requests from the
+autopilot's address addressed to the app, never from another address or the detections link;
+the PARAM_VALUE goes out from the app's component.
 """
 
 from __future__ import annotations
 
+import asyncio
 import math
+import socket
 from dataclasses import replace
 from typing import Any
 
+import pytest
 from flights import ROOT, at_plant_time, fly_relayed, paper_config
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from companion import events as ev
+from companion.actions import SendParam
+from companion.assembly import make_backend
+from companion.config import Config
+from companion.mavlink.backend import LinkBackend
 from companion.tracking.ground_params import PARAMS
 from sim_bridge import Plant
 from sim_bridge.faults import FaultRelay
@@ -106,3 +118,77 @@ async def test_a_gcs_lists_and_sets_the_apps_parameters_and_the_flown_distance_f
     assert abs(at["d_before"] - 10.0) < 0.5, at
     assert 10.3 < at["d_slewing"] < 13.5, at  # on its way, not stepped
     assert at["d_after_min"] > 14.5 and at["d_after_max"] < 15.5, at
+
+
+class Peer:
+    """A UDP socket on 127.0.0.1 packing as sysid/compid; parses what it is sent."""
+
+    def __init__(self, sysid: int, compid: int) -> None:
+        self.mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.parser = mavlink.MAVLink(None)
+
+    def send(self, msg: Any, port: int, sysid: int | None = None, compid: int | None = None) -> None:
+        self.mav.srcSystem = sysid if sysid is not None else self.mav.srcSystem
+        self.mav.srcComponent = compid if compid is not None else self.mav.srcComponent
+        self.sock.sendto(msg.pack(self.mav), ("127.0.0.1", port))
+
+    async def param_value(self, timeout_s: float = 10.0) -> Any:
+        loop = asyncio.get_running_loop()
+        async with asyncio.timeout(timeout_s):
+            while True:
+                data = await loop.sock_recv(self.sock, 65536)
+                for m in self.parser.parse_buffer(data) or []:
+                    if m.get_type() == "PARAM_VALUE":
+                        return m
+
+
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
+async def test_only_requests_for_the_app_from_the_autopilots_address_are_delivered(backend: str) -> None:
+    cfg = Config()
+    cfg = replace(cfg, vehicle=replace(cfg.vehicle, connect="udpin://127.0.0.1:0"))
+    b = make_backend(cfg, backend, cfg.vehicle.connect, "udpin://127.0.0.1:0", None)
+    assert isinstance(b, LinkBackend) and b.det_link is not None
+    got: list[ev.Event] = []
+    await b.start(lambda e, _t: got.append(e))
+    autopilot, stranger, camera = Peer(1, 1), Peer(255, 190), Peer(1, 100)
+    port, det_port = b.vehicle.transport.local_address[1], b.det_link.transport.local_address[1]  # type: ignore[attr-defined]
+    lst = mavlink.MAVLink_param_request_list_message
+    try:
+        for _ in range(50):  # until the app has the autopilot (MAVSDK: until it discovered it)
+            autopilot.send(autopilot.mav.heartbeat_encode(2, 12, 0, 0, 4), port, 1, 1)
+            await asyncio.sleep(0.1)
+            if any(isinstance(e, ev.Heartbeat) for e in got) and getattr(b, "_direct_now", True):
+                break
+        autopilot.send(lst(*OWN), port, 255, 190)  # a GCS routed by the autopilot: delivered
+        autopilot.send(lst(1, 0), port, 255, 190)  # every component: delivered
+        autopilot.send(lst(1, 1), port, 255, 190)  # the autopilot's: not the app's
+        autopilot.send(lst(2, 191), port, 255, 190)  # another system's
+        stranger.send(lst(*OWN), port)  # from another address
+        camera.send(lst(*OWN), det_port)  # on the detections link
+        name = b"TRK_R"
+        autopilot.send(mavlink.MAVLink_param_set_message(*OWN, name, math.nan, 9), port, 255, 190)
+        for _ in range(50):
+            await asyncio.sleep(0.05)
+            if sum(isinstance(e, ev.ParamSet) for e in got):
+                break
+        b.param_value(SendParam("TRK_R", 12.5, 0, 3))
+        pv = await autopilot.param_value()
+        counters = b.counters()
+    finally:
+        await b.close()
+        for peer in (autopilot, stranger, camera):
+            peer.sock.close()
+    asked = [e for e in got if isinstance(e, ev.ParamRequestList | ev.ParamSet)]
+    assert asked == [ev.ParamRequestList(), ev.ParamRequestList(), ev.ParamSet("TRK_R", None, True)]
+    assert counters["rx_param_other_component"] == 2
+    assert (pv.get_srcSystem(), pv.get_srcComponent()) == OWN
+    assert (pv.param_id, pv.param_value, pv.param_type, pv.param_count, pv.param_index) == (
+        "TRK_R",
+        12.5,
+        9,
+        3,
+        0,
+    )
