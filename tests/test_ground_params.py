@@ -11,9 +11,13 @@ import pytest
 from companion import events as ev
 from companion.actions import Notice, SendParam
 from companion.config import Config, parse_config
+from companion.control import NAMES, make_controller
+from companion.control.law import LawParams
+from companion.control.limits import LimitParams
 from companion.errors import UsageError
 from companion.tracker import Tracker, make_estimator
 from companion.tracking.ground_params import APPLY_STEP_M, PARAMS, R_SLEW_M_S, GroundParams, with_values
+from companion.values import OwnMotion, TargetState
 
 
 def cfg_with(R: float = 12.0, altitude_m: float = 15.0) -> Config:
@@ -133,3 +137,17 @@ def test_the_tracker_answers_and_its_law_flies_the_slewed_R() -> None:
     law_R = t.control.controller.params.R  # type: ignore[attr-defined]
     assert 13.5 <= law_R < 14.0 and law_R == t.cfg.law.R and law_R == t.report.R
     assert math.isclose(t.control.approach.stop_m, law_R)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_every_law_flies_the_R_it_is_retuned_to(name: str) -> None:
+    """A stopped car 12 m ahead: at R = 10 each law closes, retuned to R = 14 each opens."""
+    own, car = OwnMotion(0.0, 0.0, 0.0, 0.0, 0.0), TargetState(12.0, 0.0, 0.0, 0.0, 0.0)
+    vx = {}
+    for R in (10.0, 14.0):
+        ctl = make_controller(name, LawParams(R=10.0), LimitParams(), "px4")
+        ctl.retune(LawParams(R=R))
+        for _ in range(100):
+            out = ctl.step(own, car, 0.02)
+        vx[R] = out.vx
+    assert vx[10.0] > 0.1 and vx[14.0] < -0.1, vx
