@@ -48,10 +48,11 @@ class Injector:
         self.relay.inject(bytes(buf))
 
 
-async def test_a_gcs_lists_and_sets_the_apps_parameters_and_the_flown_distance_follows() -> None:
+@pytest.mark.parametrize("law", ["paper", "predictive"])
+async def test_a_gcs_lists_and_sets_the_apps_parameters_and_the_flown_distance_follows(law: str) -> None:
     scenario = load_scenario(ROOT / "scenarios" / "straight.toml")
     scenario = replace(scenario, duration_s=40.0, settle_s=10.0)
-    cfg = paper_config()
+    cfg = replace(paper_config(), law_name=law)
     assert cfg.law.R == 10.0
     got: list[Any] = []  # PARAM_VALUE and STATUSTEXT from the app's component
     at: dict[str, float] = {}  # the true distance at a few plant times
@@ -115,9 +116,12 @@ async def test_a_gcs_lists_and_sets_the_apps_parameters_and_the_flown_distance_f
     # accepted: echoed with the new value, and flown there
     assert values("TRK_R")[-1] == 15.0 and "TRK_R 10 -> 15 m at 1 m/s" in texts()
     assert flight.app.tracker.cfg.law.R == 15.0
-    assert abs(at["d_before"] - 10.0) < 0.5, at
-    assert 10.3 < at["d_slewing"] < 13.5, at  # on its way, not stepped
-    assert at["d_after_min"] > 14.5 and at["d_after_max"] < 15.5, at
+    # the distance flown moves by the 5 m asked (the predictive law holds a little inside the
+    # band, above R), slewed: 2 s after the set it is on its way, not there
+    d0 = at["d_before"]
+    assert 10.0 - 0.1 < d0 < 10.0 + 1.0, at
+    assert d0 + 0.3 < at["d_slewing"] < d0 + 3.5, at
+    assert d0 + 4.5 < at["d_after_min"] and at["d_after_max"] < d0 + 5.5, at
 
 
 class Peer:

@@ -151,3 +151,16 @@ def test_every_law_flies_the_R_it_is_retuned_to(name: str) -> None:
             out = ctl.step(own, car, 0.02)
         vx[R] = out.vx
     assert vx[10.0] > 0.1 and vx[14.0] < -0.1, vx
+
+
+def test_the_predictive_plan_retuned_is_the_plan_built_for_that_R() -> None:
+    """Its constant bounds and cost hold R (the band rows, the aim): retuned, they are a fresh
+    build's, the plan's solver state kept."""
+    old = make_controller("predictive", LawParams(R=10.0), LimitParams(), "px4")
+    new = make_controller("predictive", LawParams(R=15.0, R_max=4.0), LimitParams(), "px4")
+    solver = old.qp._solver  # type: ignore[attr-defined]
+    old.retune(LawParams(R=15.0, R_max=4.0))
+    a, b = old.qp, new.qp  # type: ignore[attr-defined]
+    for attr in ("_lo0", "_hi0", "_q0"):
+        assert (getattr(a, attr) == getattr(b, attr)).all(), attr
+    assert a._view_uncapped_from_m == b._view_uncapped_from_m and a._solver is solver

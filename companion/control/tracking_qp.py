@@ -389,10 +389,14 @@ class TrackingQp:
         self.reset()
 
     def retune(self, law_params: law.LawParams) -> None:
-        """New law parameters: the band's bounds and the aim are set per step from them (the
-        pattern built in _soft_rows holds only their places); the view cap's start moves with
-        the band's outer edge."""
+        """A new R or R_max: the band's rows in the constant bounds (_soft_rows) and the aim in
+        the constant cost (_cost_vector) written again, as a fixed camera's band is per step;
+        the view cap's start moves with the band's outer edge. The matrices do not change."""
         self.law_params = law_params
+        row = self.lay.row
+        self._lo0[row["band_lo"]] = law_params.R
+        self._hi0[row["band_hi"]] = law_params.R + law_params.R_max
+        self._q0 = self._cost_vector()
         band_out_m = law_params.R + law_params.R_max
         self._view_uncapped_from_m = band_out_m + VIEW_UNCAPPED_S * self.limit_params.max_speed_m_s
 
