@@ -62,7 +62,9 @@ class VehicleConfig:
         1, 1, 255, "system id of the autopilot: vehicle state is read only from this sysid/compid"
     )
     compid: int = integer(1, 1, 255, "component id of the autopilot")
-    altitude_m: float = number(10.0, "m", 1.0, 500.0, "height above home held while tracking")
+    altitude_m: float = number(
+        10.0, "m", 1.0, 500.0, "height above home held while tracking; a GCS sets it in flight: `TRK_ALT`"
+    )
     altitude_gain_1_s: float = number(
         1.0, "1/s", 0.0, 10.0, "altitude hold: `vz = -altitude_gain_1_s * (altitude_m - height)`"
     )

@@ -39,8 +39,13 @@ class LawParams:
     law itself needs only finite and > 0.
     """
 
-    R: float = number(10.0, "m", 0.5, 1000.0, "desired horizontal distance to the target")
-    R_max: float = number(5.0, "m", 1e-3, 1000.0, "bound of f1: in a turn the distance may grow to R + R_max")
+    R: float = number(
+        10.0, "m", 0.5, 1000.0, "desired horizontal distance to the target; a GCS sets it in flight: `TRK_R`"
+    )
+    R_max: float = number(
+        5.0, "m", 1e-3, 1000.0,
+        "bound of f1: in a turn the distance may grow to R + R_max; a GCS sets it in flight: `TRK_R_MAX`",
+    )  # fmt: skip
     theta_max: float = angle(
         math.pi / 12, "deg", 1e-3, math.pi / 2, "bound of f2: allowed nose lag in a turn", "theta_max_rad"
     )
