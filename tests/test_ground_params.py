@@ -1,12 +1,16 @@
 """The parameter table a GCS sets in flight (companion.tracking.ground_params), pure: the list,
-the reads, a PARAM_SET range-checked as the config key is, and the slew toward a new R."""
+the reads, a PARAM_SET range-checked as the config key is, the slew toward a new R, every law
+retuned to it, and the requests as decoded at the edge."""
 
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import replace
 
+os.environ["MAVLINK20"] = "1"
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion import events as ev
 from companion.actions import Notice, SendParam
@@ -15,6 +19,7 @@ from companion.control import NAMES, make_controller
 from companion.control.law import LawParams
 from companion.control.limits import LimitParams
 from companion.errors import UsageError
+from companion.mavlink.decode import Decoder, addressed_to
 from companion.tracker import Tracker, make_estimator
 from companion.tracking.ground_params import APPLY_STEP_M, PARAMS, R_SLEW_M_S, GroundParams, with_values
 from companion.values import OwnMotion, TargetState
@@ -164,3 +169,17 @@ def test_the_predictive_plan_retuned_is_the_plan_built_for_that_R() -> None:
     for attr in ("_lo0", "_hi0", "_q0"):
         assert (getattr(a, attr) == getattr(b, attr)).all(), attr
     assert a._view_uncapped_from_m == b._view_uncapped_from_m and a._solver is solver
+
+
+def test_the_requests_decoded_and_who_they_are_for() -> None:
+    d = Decoder()
+    nan_set = mavlink.MAVLink_param_set_message(1, 191, b"TRK_R", math.nan, 9)
+    int_set = mavlink.MAVLink_param_set_message(1, 191, b"TRK_R", 3.0, 6)
+    assert d.decode(nan_set) == ev.ParamSet("TRK_R", None, True)
+    assert d.decode(int_set) == ev.ParamSet("TRK_R", 3.0, False)
+    read = mavlink.MAVLink_param_request_read_message(1, 191, b"TRK_R_MAX", -1)
+    assert d.decode(read) == ev.ParamRequestRead("TRK_R_MAX", -1)
+    lst = mavlink.MAVLink_param_request_list_message
+    assert addressed_to(lst(1, 191), 1, 191) and addressed_to(lst(1, 0), 1, 191)
+    assert not addressed_to(lst(1, 1), 1, 191) and not addressed_to(lst(2, 191), 1, 191)
+    assert not addressed_to(mavlink.MAVLink_param_set_message(1, 0, b"TRK_R", 1.0, 9), 1, 191)
