@@ -6,7 +6,8 @@ injects its bytes on the vehicle link and taps what the app sends back).
 - PARAM_REQUEST_LIST to the app's component (and to component 0) is answered with every
   parameter at its configured value; one for the autopilot's component is not the app's;
 - PARAM_SET out of range and NaN are refused: PARAM_VALUE of the old value and a STATUSTEXT;
-- PARAM_SET TRK_R within range moves the distance the vehicle flies at to the new R.
+- PARAM_SET TRK_R within range moves the distance the vehicle flies at to the new R (slewed),
+  and TRK_ALT the height it holds.
 
 And on the backends alone (both; no plant): who is answered. Only requests from the
 autopilot's address addressed to the app, never from another address or the detections link;
@@ -89,7 +90,9 @@ async def test_a_gcs_lists_and_sets_the_apps_parameters_and_the_flown_distance_f
         g.param_set_send(*OWN, b"TRK_R", math.nan, mavlink.MAV_PARAM_TYPE_REAL32)
         await at_plant_time(plant, 15.0)
         at["d_before"] = plant.truth.distance_m
+        at["h_before"] = -plant.truth.vehicle.down
         g.param_set_send(*OWN, b"TRK_R", 15.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        g.param_set_send(*OWN, b"TRK_ALT", 14.0, mavlink.MAV_PARAM_TYPE_REAL32)
         await at_plant_time(plant, 17.0)
         at["d_slewing"] = plant.truth.distance_m
         samples = []
@@ -97,6 +100,7 @@ async def test_a_gcs_lists_and_sets_the_apps_parameters_and_the_flown_distance_f
             await at_plant_time(plant, float(t))
             samples.append(plant.truth.distance_m)
         at["d_after_min"], at["d_after_max"] = min(samples), max(samples)
+        at["h_after"] = -plant.truth.vehicle.down
 
     flight = await fly_relayed(scenario, cfg, gcs)
     assert flight.rc == 0
@@ -122,6 +126,9 @@ async def test_a_gcs_lists_and_sets_the_apps_parameters_and_the_flown_distance_f
     assert 10.0 - 0.1 < d0 < 10.0 + 1.0, at
     assert d0 + 0.3 < at["d_slewing"] < d0 + 3.5, at
     assert d0 + 4.5 < at["d_after_min"] and at["d_after_max"] < d0 + 5.5, at
+    # the height: at once, the climb bounded by the altitude hold as before
+    assert abs(at["h_before"] - 10.0) < 0.3 and abs(at["h_after"] - 14.0) < 0.3, at
+    assert flight.app.tracker.cfg.vehicle.altitude_m == 14.0
 
 
 class Peer:
