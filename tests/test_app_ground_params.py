@@ -49,8 +49,12 @@ class Injector:
         self.relay.inject(bytes(buf))
 
 
-@pytest.mark.parametrize("law", ["paper", "predictive"])
-async def test_a_gcs_lists_and_sets_the_apps_parameters_and_the_flown_distance_follows(law: str) -> None:
+@pytest.mark.parametrize(
+    ("law", "autopilot"), [("paper", "px4"), ("predictive", "px4"), ("paper", "ardupilot")]
+)
+async def test_a_gcs_lists_and_sets_the_apps_parameters_and_the_flown_distance_follows(
+    law: str, autopilot: str
+) -> None:
     scenario = load_scenario(ROOT / "scenarios" / "straight.toml")
     scenario = replace(scenario, duration_s=40.0, settle_s=10.0)
     cfg = replace(paper_config(), law_name=law)
@@ -102,7 +106,7 @@ async def test_a_gcs_lists_and_sets_the_apps_parameters_and_the_flown_distance_f
         at["d_after_min"], at["d_after_max"] = min(samples), max(samples)
         at["h_after"] = -plant.truth.vehicle.down
 
-    flight = await fly_relayed(scenario, cfg, gcs)
+    flight = await fly_relayed(scenario, cfg, gcs, autopilot=autopilot)
     assert flight.rc == 0
     pv = param_values()
     # the list: every parameter once, at its configured value, REAL32, with index and count
