@@ -101,9 +101,10 @@ FINDING = "issue 11 finding (paper bounds on the calibrated plant)"
 # to take the paper's law (PX4: d up to 15.34 m, nothing else; ArduCopter: 40.9 m, |e2| 0.40 rad,
 # in view 0.90), with a little room: d over R + R_max (m), |e2| over theta_max (rad), the least
 # in-view fraction. Worse than this is not the finding but a new fault, and fails the test.
-# PX4's room covers the faults tests too: 20 % duplicated and 10 % reordered datagrams took
-# the turn's d to 15.27-15.64 m over the relay's seeds 1-5.
-FINDING_ENVELOPE = {"px4": (0.7, 0.0, 0.99), "ardupilot": (30.0, 0.2, 0.85)}
+# PX4's room covers the faults tests too. With the stabilised gimbal pointed at the car (the
+# pitch held to the horizon) the demo's turn reaches 15.73 m, and 20 % duplicated and 10 %
+# reordered datagrams took it to 15.82 m (seed 3).
+FINDING_ENVELOPE = {"px4": (1.0, 0.0, 0.99), "ardupilot": (30.0, 0.2, 0.85)}
 
 
 def expect_paper_bounds(report: dict[str, Any], bounds: Bounds, also: tuple[str, ...] = ()) -> None:

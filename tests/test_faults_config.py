@@ -61,7 +61,7 @@ def test_value_out_of_range_is_exit_2_naming_the_key_and_the_range(tmp_path: Pat
 @pytest.mark.parametrize(
     ("text", "needles"),
     [
-        ('[vehicle]\nsysid = "one"\n', ("vehicle.sysid = 'one'", "an integer in [1, 255]")),
+        ('[vehicle]\nsysid = "one"\n', ('vehicle.sysid = "one"', "an integer in [1, 255]")),
         ("[tracker]\ngimbal = 3\n", ("tracker.gimbal = 3", 'one of "auto", "fixed", "track"')),
         ("[tracker]\nretake_control = 1\n", ("tracker.retake_control = 1", "true or false")),
         ("tracker = 5\n", ("[tracker] must be a table",)),
