@@ -312,6 +312,19 @@ def _entries() -> tuple[Entry, ...]:
 
 
 ENTRIES = _entries()
+
+
+def entry_for(section: str, attr: str) -> Entry:
+    """The declaration of [section] attr: its range and unit."""
+    return next(e for e in ENTRIES if e.section == section and e.attr == attr)
+
+
+def within_range(section: str, attr: str, value: float) -> float:
+    """value held inside [section] attr's declared range (a value the config would accept)."""
+    key = entry_for(section, attr).key
+    return min(max(value, key.lo), key.hi)
+
+
 SECTIONS = tuple(dict.fromkeys(e.section for e in ENTRIES))
 
 

@@ -23,7 +23,7 @@ from dataclasses import replace
 
 from companion import events as ev
 from companion.actions import Action, Notice, Setpoint
-from companion.config import Config
+from companion.config import Config, within_range
 from companion.control.autopilot_limits import fly_within
 from companion.estimation.confirmation import ConfirmationParams
 from companion.estimation.estimator import EstimatorParams, TargetEstimator, TargetSource
@@ -196,9 +196,12 @@ class Tracker:
         commanded, lim, warnings = fly_within(self.cfg.limits, env)
         pred = self.cfg.predictive
         if env.jerk_xy_m_s3 is not None:
-            pred = replace(pred, psc_jerk_xy_m_s3=min(max(env.jerk_xy_m_s3.value, 0.5), 50.0))
-        self.vehicle_limits = lim
-        self._reconfigure(replace(self.cfg, limits=commanded, predictive=pred))
+            jerk = within_range("predictive", "psc_jerk_xy_m_s3", env.jerk_xy_m_s3.value)
+            pred = replace(pred, psc_jerk_xy_m_s3=jerk)
+        cfg = replace(self.cfg, limits=commanded, predictive=pred)
+        if cfg != self.cfg or lim != self.vehicle_limits:  # else the law keeps its state (and plan)
+            self.vehicle_limits = lim
+            self._reconfigure(cfg)
         said = ", ".join(f"{n} {v:g}" for n, v in sorted(self.limit_reading.values.items()))
         return [Notice(w, 4) for w in warnings] + [
             Notice(

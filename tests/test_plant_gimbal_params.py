@@ -118,10 +118,12 @@ async def test_parameters_are_read_by_name_and_by_index_and_an_unknown_name_gets
         assert again.param_id == name
         mark = len(client.log)
         client.send(client.mav.param_request_list_encode(1, 1))
-        at = mark
-        for _ in range(got.param_count):  # each PARAM_VALUE in turn, scanning on from the last
-            await client.wait_for(of("PARAM_VALUE", 1), start=at)
-            at = next(i for i in range(at, len(client.log)) if of("PARAM_VALUE", 1)(client.log[i])) + 1
+        values: list = []  # wait_for scans each message once, in order: the answers counted
+
+        def last_value(m: object) -> bool:
+            return of("PARAM_VALUE", 1)(m) and (values.append(m) or len(values) == got.param_count)
+
+        await client.wait_for(last_value, start=mark)
         listed = {m.param_id: m.param_value for m in client.log[mark:] if m.get_type() == "PARAM_VALUE"}
         assert listed == pytest.approx(plant.params)
     finally:

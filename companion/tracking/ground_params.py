@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 
 from companion import events as ev
 from companion.actions import Action, Notice, SendParam
-from companion.config import ENTRIES, Config, Entry
+from companion.config import Config, Entry, entry_for
 
 R_SLEW_M_S = 1.0  # a new R or R_max is approached this fast (m/s of the setting, vehicle time)
 PARAM_TYPE_REAL32 = 9
@@ -47,7 +47,7 @@ class GroundParam:
     @property
     def entry(self) -> Entry:
         """The config key's declaration: its range and unit."""
-        return next(e for e in ENTRIES if e.section == self.section and e.attr == self.attr)
+        return entry_for(self.section, self.attr)
 
     def of(self, cfg: Config) -> float:
         return float(getattr(getattr(cfg, self.section), self.attr))
