@@ -17,6 +17,7 @@ from companion.config import load_config
 from companion.evaluation import harness as evaluation
 from companion.evaluation.harness import RunSpec
 from companion.evaluation.model_plant import ModelPlant
+from companion.evaluation.runs import feasibility
 from companion.evaluation.sources import OracleEstimator, UngatedEstimator
 from companion.tracker import make_estimator
 from companion.values import Measurement
@@ -89,6 +90,19 @@ def test_metrics_follow_the_flight(short_suite: Path) -> None:
     assert r.feasibility == evaluation.Feasibility(5.0, 0.0, 18.0) and r.feasibility.feasible
 
 
+def test_feasibility_is_what_the_flavours_airframe_flies(short_suite: Path) -> None:
+    """ArduCopter's stock ANGLE_MAX (30 deg) holds the SITL quad's drag to 10.1 m/s: a 16 m/s car
+    is beyond it there, where PX4's SIH (drag 0.2 v, the 5 m/s^2 tilt) flies the scenario's 18."""
+    fast = SHORT.replace("speed = 5.0", "speed = 16.0").replace("short-turn", "fast")
+    path = short_suite / "fast.toml"
+    path.write_text(fast, encoding="utf-8")
+    spec = RunSpec(str(path), "paper", 5.0, 0)
+    px4 = feasibility(evaluation.scenario_for(spec), "px4")
+    ardupilot = feasibility(evaluation.scenario_for(spec), "ardupilot")
+    assert px4.feasible and px4.airframe_speed_max_m_s == 18.0
+    assert not ardupilot.feasible and ardupilot.airframe_speed_max_m_s == pytest.approx(10.08, abs=0.01)
+
+
 def test_the_models_fly_the_apps_tracker_with_its_engage_and_coast_rules(short_suite: Path) -> None:
     """The tracker asks for OFFBOARD after 1 s of setpoints and PX4 takes it at the next state
     (offboardCheck.cpp: a recent setpoint is all it needs); the app coasts up to coast_s before
@@ -126,8 +140,9 @@ def test_a_car_faster_than_the_airframe_is_lost_held_and_marked_infeasible(short
     (total,) = evaluation.overall(rows)  # the impossible case is left out of the mean
     assert total.values["in_view_fraction"] == ok.in_view_fraction and total.runs == 1
     assert "fast (infeasible)" in evaluation.to_markdown(rows)
-    assert "| fast | 3 | 16.00 | 12.00 | 8.38 | no: the car is faster |" in evaluation.feasibility_markdown(
-        [r]
+    assert (
+        "| fast | 3 | px4 | 16.00 | 12.00 | 8.38 | no: the car is faster |"
+        in evaluation.feasibility_markdown([r])
     )
 
 
@@ -225,7 +240,7 @@ def test_eval_command_writes_tables_and_figures(short_suite: Path, tmp_path: Pat
     assert csv_rows[0].startswith("max_accel_m_s2,scenario,law,runs,in_view_fraction") and len(csv_rows) == 5
     md = (out / "results.md").read_text(encoding="utf-8")
     assert "| 3 | short-turn | paper-plus |" in md and "| px4 | models |" in md
-    assert "| short-turn | 3 | 5.00 | 18.00 | 2.62 | yes |" in md
+    assert "| short-turn | 3 | px4 | 5.00 | 15.00 | 2.62 | yes |" in md  # SIH drag at the 3 m/s^2 tilt
     for name in ("in_view_fraction.png", "distance_error_rms_m.png", "lost_events.png"):
         assert (out / name).stat().st_size > 1000
 
@@ -254,7 +269,7 @@ def test_eval_on_a_scenario_without_airframe_limits_flies_the_configs_and_says_s
         in err
     ), err
     md = (tmp_path / "out" / "results.md").read_text(encoding="utf-8")
-    assert f"| straight | 3 | 5.00 | {speed:.2f} |" in md, md
+    assert f"| straight | 3 | px4 | 5.00 | {speed:.2f} |" in md, md
 
 
 @pytest.mark.parametrize(

@@ -153,3 +153,20 @@ def test_ardupilot_weave_barely_moves_sideways_and_stays_on_the_first_side() -> 
 def test_ardupilot_max_accel_sets_the_path_acceleration() -> None:
     rows = fly(arducopter(AirframeLimits(max_accel=5.0)), ARDUPILOT_SITL, 5.0, VelocityDemand(vn=8.0))
     assert 4.6 < max(a for _, _, a, _ in rows) < 5.7
+
+
+@pytest.mark.parametrize(
+    ("make", "timing", "limits"),
+    [
+        (arducopter, ARDUPILOT_SITL, None),  # stock ANGLE_MAX 30 deg: the probe's 9.9 m/s
+        (px4, PX4_SIH, AirframeLimits(max_speed=30.0, max_accel=2.0)),  # the tilt, not the speed bound
+    ],
+)
+def test_the_fastest_level_flight_is_where_the_drag_takes_all_the_lean(make, timing, limits) -> None:
+    """speed_max_m_s, which the eval's feasibility reads, is the speed the loop really settles
+    at when asked for more than it can fly."""
+    loop = make(limits)
+    rows = fly(loop, timing, 40.0, VelocityDemand(25.0, 0.0, 0.0, 0.0))
+    settled = rows[-1][1]
+    assert settled == pytest.approx(loop.speed_max_m_s(), rel=0.03)
+    assert loop.speed_max_m_s() < 25.0

@@ -229,11 +229,11 @@ def write_outputs(results: Sequence[RunResult], out_dir: Path, figures: bool = T
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = summarize(results)
     totals = overall(rows)
-    infeasible = [(s, a) for s, a, f in feasibility_rows(results) if not f.feasible]
+    infeasible = [(s, a, ap) for s, a, ap, f in feasibility_rows(results) if not f.feasible]
     md = "## Per law and airframe (mean over the feasible scenarios)\n\n" + to_markdown(totals)
     if infeasible:
         md += "\nLeft out, the car faster than the airframe: " + ", ".join(
-            f"{s} at {a:g} m/s^2" for s, a in infeasible
+            f"{s} at {a:g} m/s^2 ({ap})" for s, a, ap in infeasible
         )
         md += "\n"
     md += "\n## Per scenario (mean over seeds)\n\n" + to_markdown(rows)

@@ -20,6 +20,7 @@ from companion.evaluation.flight import LOCKSTEP_GUARD_S, Flight, calibrated_cam
 from companion.evaluation.flight import fly as fly_app
 from companion.evaluation.model_plant import ModelPlant
 from companion.evaluation.sources import make_source
+from sim_bridge.autopilot import FLAVOURS
 from sim_bridge.models.target import sample_track
 from sim_bridge.report import Sample
 from sim_bridge.scenario import Scenario, load_scenario
@@ -162,13 +163,16 @@ def run_config(spec: RunSpec, sc: Scenario) -> Config:
     )
 
 
-def feasibility(sc: Scenario) -> Feasibility:
-    """The car's peak speed and lateral acceleration (v * omega) over the whole scenario."""
+def feasibility(sc: Scenario, autopilot: str) -> Feasibility:
+    """The car's peak speed and lateral acceleration (v * omega) over the whole scenario, and
+    the fastest the flavour's plant flies this airframe (its speed bound, or where the drag
+    takes all the lean its autopilot allows: ArduCopter's stock ANGLE_MAX holds 10.1 m/s)."""
     track = sample_track(sc.make_target(), sc.duration_s, TRUTH_DT_S)
+    loop = FLAVOURS[autopilot].make_inner_loop(sc.make_vehicle())
     return Feasibility(
         max(t.speed for t in track),
         max(abs(t.speed * t.yaw_rate) for t in track),
-        sc.vehicle.limits.max_speed,
+        min(sc.vehicle.limits.max_speed, loop.speed_max_m_s()),
     )
 
 
@@ -222,7 +226,7 @@ def result_of(spec: RunSpec, sc: Scenario, report: dict[str, Any]) -> RunResult:
         lateral_accel_max_m_s2=float(report["vehicle"]["max_lateral_accel"]),
         control_effort_rms_m_s2=float(report["vehicle"]["accel_rms"]),
         hold_fraction=float(tracker.get("hold_fraction", math.nan)),
-        feasibility=feasibility(sc),
+        feasibility=feasibility(sc, spec.autopilot),
         losses=int(report["losses"]),
         losses_reacquired=int(report["losses_reacquired"]),
         reacquire_s=tuple(float(x) for x in report["reacquire_s"]),

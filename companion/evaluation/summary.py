@@ -155,19 +155,19 @@ def overall(rows: Sequence[SummaryRow]) -> list[SummaryRow]:
     return out
 
 
-def feasibility_rows(results: Iterable[RunResult]) -> list[tuple[str, float, Feasibility]]:
-    """(scenario, airframe acceleration, feasibility), one per pair flown."""
-    seen = {(r.scenario, r.spec.max_accel_m_s2): r.feasibility for r in results}
-    return [(s, a, f) for (s, a), f in sorted(seen.items())]
+def feasibility_rows(results: Iterable[RunResult]) -> list[tuple[str, float, str, Feasibility]]:
+    """(scenario, airframe acceleration, autopilot, feasibility), one per triple flown."""
+    seen = {(r.scenario, r.spec.max_accel_m_s2, r.spec.autopilot): r.feasibility for r in results}
+    return [(s, a, ap, f) for (s, a, ap), f in sorted(seen.items())]
 
 
 def feasibility_markdown(results: Iterable[RunResult]) -> str:
-    head = "| scenario | airframe (m/s^2) | car peak speed (m/s) | airframe max speed (m/s) "
-    head += "| car peak lateral accel (m/s^2) | feasible |\n|---|---|---|---|---|---|\n"
+    head = "| scenario | airframe (m/s^2) | autopilot | car peak speed (m/s) | airframe max speed (m/s) "
+    head += "| car peak lateral accel (m/s^2) | feasible |\n|---|---|---|---|---|---|---|\n"
     return head + "".join(
-        f"| {s} | {a:g} | {f.target_speed_max_m_s:.2f} | {f.airframe_speed_max_m_s:.2f} "
+        f"| {s} | {a:g} | {ap} | {f.target_speed_max_m_s:.2f} | {f.airframe_speed_max_m_s:.2f} "
         f"| {f.target_lateral_accel_max_m_s2:.2f} | {'yes' if f.feasible else 'no: the car is faster'} |\n"
-        for s, a, f in feasibility_rows(results)
+        for s, a, ap, f in feasibility_rows(results)
     )
 
 
@@ -200,8 +200,8 @@ def to_json(results: Sequence[RunResult], rows: Sequence[SummaryRow]) -> str:
         "metrics": {k: {"header": h, "unit": u} for k, h, u, _ in METRICS},
         "summary": [{**asdict(r), "feasible": r.feasible} for r in rows],
         "feasibility": [
-            {"scenario": s, "max_accel_m_s2": a, **asdict(f), "feasible": f.feasible}
-            for s, a, f in feasibility_rows(results)
+            {"scenario": s, "max_accel_m_s2": a, "autopilot": ap, **asdict(f), "feasible": f.feasible}
+            for s, a, ap, f in feasibility_rows(results)
         ],
         "runs": [{**asdict(r), "spec": asdict(r.spec)} for r in results],
     }

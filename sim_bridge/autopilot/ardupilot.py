@@ -62,7 +62,8 @@ class ArduCopter(Autopilot):
         "BRAKE": Behaviour.HOLD,
     }
 
-    def make_inner_loop(self, vehicle: Vehicle) -> InnerLoop:
+    @staticmethod
+    def make_inner_loop(vehicle: Vehicle) -> InnerLoop:
         return ArduCopterMultirotor(vehicle)
 
     def custom_mode(self) -> int:

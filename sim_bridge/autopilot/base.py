@@ -131,8 +131,9 @@ class Autopilot(ABC):
         return {name: float(v) for name, v in values.items() if v is not None}
 
     # --- flavour hooks -------------------------------------------------------------------
+    @staticmethod
     @abstractmethod
-    def make_inner_loop(self, vehicle: Vehicle) -> InnerLoop:
+    def make_inner_loop(vehicle: Vehicle) -> InnerLoop:
         """The flavour's velocity, attitude and rate loops on its SITL airframe
         (sim_bridge.models.px4_multirotor, sim_bridge.models.ardupilot_multirotor)."""
 

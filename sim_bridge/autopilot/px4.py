@@ -92,7 +92,8 @@ class Px4(Autopilot):
     }
     prearm_ready_s = 7.0  # PX4 1.14 SITL set the PREARM_CHECK health bit 7 s after boot
 
-    def make_inner_loop(self, vehicle: Vehicle) -> InnerLoop:
+    @staticmethod
+    def make_inner_loop(vehicle: Vehicle) -> InnerLoop:
         return Px4Multirotor(vehicle)
 
     def custom_mode(self) -> int:

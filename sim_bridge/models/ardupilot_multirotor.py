@@ -210,6 +210,13 @@ class ArduCopterMultirotor(InnerLoop):
         self._cmd = RateCommand(0.0, 0.0, 0.0, GRAVITY_M_S2)
         self.reset()
 
+    def speed_max_m_s(self) -> float:
+        """Where the quad's drag takes all of ANGLE_MAX (the stock 30 deg: 10.1 m/s; the recorded
+        probe reached 9.9), or the scenario's max_speed if lower (GUIDED itself has no bound)."""
+        p = self.params
+        top = self.airframe.level_speed_max_m_s(math.radians(p.ANGLE_MAX / 100.0))
+        return min(top, p.max_speed_m_s) if p.max_speed_m_s is not None else top
+
     def reset(self) -> None:
         st = self.vehicle.state
         # The kinematic path (desired position, velocity, acceleration), NE and down.

@@ -129,6 +129,11 @@ class Px4Multirotor(InnerLoop):
         self._cmd = RateCommand(0.0, 0.0, 0.0, GRAVITY_M_S2)
         self.reset()
 
+    def speed_max_m_s(self) -> float:
+        """MPC_XY_VEL_MAX, or less where SIH's drag takes all of MPC_TILTMAX_AIR."""
+        p = self.params
+        return min(p.MPC_XY_VEL_MAX, self.airframe.level_speed_max_m_s(math.radians(p.MPC_TILTMAX_AIR)))
+
     def reset(self) -> None:
         st = self.vehicle.state
         self._vel_int = [0.0, 0.0, 0.0]

@@ -133,6 +133,15 @@ class Airframe:
     drag_quadratic_1_m: float
     thrust_max_m_s2: float
 
+    def level_speed_max_m_s(self, tilt_max_rad: float) -> float:
+        """The fastest level flight at a lean of tilt_max_rad: where the drag per unit mass
+        meets what the lean holds off, g tan(tilt)."""
+        a = GRAVITY_M_S2 * math.tan(tilt_max_rad)
+        k1, k2 = self.drag_linear_1_s, self.drag_quadratic_1_m
+        if k2 > 0.0:
+            return (math.sqrt(k1 * k1 + 4.0 * k2 * a) - k1) / (2.0 * k2)
+        return a / k1 if k1 > 0.0 else math.inf
+
 
 @dataclass(slots=True)
 class RateCommand:
@@ -227,4 +236,9 @@ class InnerLoop:
 
     def reset(self) -> None:
         """Forget the loops' memory (integrators, filters, targets): a fresh start from the state."""
+        raise NotImplementedError
+
+    def speed_max_m_s(self) -> float:
+        """The fastest steady level flight the loops allow: their speed bound, or where the
+        airframe's drag takes all the lean the autopilot allows."""
         raise NotImplementedError
