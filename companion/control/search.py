@@ -22,7 +22,7 @@ narrower than the frame is not swept.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -37,6 +37,7 @@ SWEEP_MAX_RAD = math.pi  # inside the set, the nose swings all the way round
 SWEEP_YAW_RATE_SHARE = 0.7  # the sweep uses this share of the yaw-rate limit
 SWEEP_MIN_PERIOD_S = 2.0
 TURN_DECAY_S = 1.5  # the car's last turn fades with this time constant (the predictive law's default)
+CENTRE_SHARE = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,20 +50,29 @@ class SearchGoal:
     tau_s: float
 
 
-def search_goal(last: TargetState, cov: np.ndarray | None, tau_s: float) -> SearchGoal:
+def search_goal(
+    last: TargetState, cov: np.ndarray | None, tau_s: float, course_known: bool = True
+) -> SearchGoal:
     """The reachable set tau_s after the car was last seen as ``last`` (cov: the estimator's 5x5
-    over north, east, heading, speed, yaw rate at that time, or None)."""
+    over north, east, heading, speed, yaw rate at that time, or None). Without a known course
+    (the estimator's heading not valid, as in a hard turn) the set grows about where it was
+    seen at the car's speed, since the car still moves; it is not driven on."""
     tau = max(tau_s, 0.0)
-    car = predict_car(last, None, np.array([tau]), TURN_DECAY_S)  # the car driven on along its path
     v = max(last.speed, 0.0)
+    driven = last if course_known else replace(last, speed=0.0, yaw_rate=0.0)
+    car = predict_car(driven, None, np.array([tau]), TURN_DECAY_S)  # the car driven on along its path
     omega_max = max(abs(last.yaw_rate), SEARCH_TURN_RAD_S)
     sigma_0 = sigma_v = 0.0
     if cov is not None:
         sigma_0 = math.sqrt(max(0.5 * (float(cov[0, 0]) + float(cov[1, 1])), 0.0))
         sigma_v = math.sqrt(max(float(cov[3, 3]), 0.0))
     radius = sigma_0 + sigma_v * tau + v * tau + v * tau * min(0.5 * omega_max * tau, 1.0)
-    heading = math.atan2(float(car.ve_m_s[0]), float(car.vn_m_s[0])) if v > 0.0 else last.heading
-    centre = TargetState(float(car.north_m[0]), float(car.east_m[0]), heading, v, 0.0)
+    moving = course_known and v > 0.0
+    heading = math.atan2(float(car.ve_m_s[0]), float(car.vn_m_s[0])) if moving else last.heading
+    k = CENTRE_SHARE
+    cn = last.north + k * (float(car.north_m[0]) - last.north)
+    ce = last.east + k * (float(car.east_m[0]) - last.east)
+    centre = TargetState(cn, ce, heading, k * v if moving else 0.0, 0.0)
     return SearchGoal(centre, radius, tau)
 
 
@@ -78,6 +88,8 @@ def sweep_bearing(
     amplitude = min(max(half_set - 0.5 * hfov_rad, 0.0), SWEEP_MAX_RAD)
     if amplitude == 0.0:
         return centre_bearing
+    if half_set >= math.pi:  # inside the set: round and round, no dwell at a swing's ends
+        return wrap_pi(centre_bearing + SWEEP_YAW_RATE_SHARE * max_yaw_rate_rad_s * t_s)
     # one swing's peak yaw rate, amplitude * 2 pi / period, within the share of the limit
     period = max(2.0 * math.pi * amplitude / (SWEEP_YAW_RATE_SHARE * max_yaw_rate_rad_s), SWEEP_MIN_PERIOD_S)
     return wrap_pi(centre_bearing + amplitude * math.sin(2.0 * math.pi * t_s / period))

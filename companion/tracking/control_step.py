@@ -22,6 +22,7 @@ from companion.tracking.modes import Mode, Search
 from companion.values import OwnMotion, TargetState, VehiclePose
 
 SEARCH_YAW_GAIN_1_S = 2.0  # the swept nose is steered at this gain (the paper's k2)
+SEARCH_LOOK_R_SHARE = 2.0  # inside the set a gimbal looks 2 R out: 45-ish deg down sees 5 m to far
 
 
 @dataclass(frozen=True, slots=True)
@@ -195,6 +196,8 @@ class ControlStep:
         """Where a taken gimbal looks in SEARCH: along the nose's sweep, at the goal's range."""
         centre = goal.centre
         d = math.hypot(centre.north - pose.north_m, centre.east - pose.east_m)
+        if goal.radius_m >= d:  # inside the set: tilted for the near ground and the far
+            d = max(d, SEARCH_LOOK_R_SHARE * self.cfg.law.R)
         b = self._sweep(goal, pose, s, t_s)
         return replace(centre, north=pose.north_m + d * math.cos(b), east=pose.east_m + d * math.sin(b))
 
@@ -202,5 +205,4 @@ class ControlStep:
 def _search_goal(s: Search, t_s: float) -> search.SearchGoal:
     """SEARCH: the car driven on from where it was last seen (companion.control.search)."""
     seen = s.seen
-    last = seen.target if seen.heading_valid else replace(seen.target, speed=0.0, yaw_rate=0.0)
-    return search.search_goal(last, seen.cov, t_s - seen.t_s)
+    return search.search_goal(seen.target, seen.cov, t_s - seen.t_s, seen.heading_valid)
