@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from sim_bridge.models.camera import CAMERA_SOURCES, Camera
+from sim_bridge.models.camera_tracker import TRACKER_MODES
 from sim_bridge.models.target import Segment, TargetModel
 from sim_bridge.models.vehicle import AirframeLimits, Vehicle, VehicleState
 from strict_toml import Table, TomlError, did_you_mean, toml_text
@@ -184,7 +185,10 @@ def _camera(top: Table) -> Camera:
         pan_deg=tc.number("pan_deg", cd.pan_deg, -180.0, 180.0),
         tilt_deg=tc.number("tilt_deg", cd.tilt_deg, -90.0, 90.0),
         gimbal=tc.boolean("gimbal", cd.gimbal),
+        tracker=tc.string("tracker", cd.tracker, TRACKER_MODES),
     )
+    if camera.tracker == "commanded" and camera.source == "follow_target":
+        raise ScenarioError('camera.tracker: "commanded" is for source "image" or "geo", not a beacon')
     tc.done()
     return camera
 

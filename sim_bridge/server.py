@@ -34,6 +34,7 @@ from sim_bridge.autopilot import FLAVOURS, Autopilot, SetpointIn
 from sim_bridge.autopilot.base import FORCE_DISARM_MAGIC, mavlink
 from sim_bridge.clock import PlantClock, give_passes
 from sim_bridge.models.camera import Detection
+from sim_bridge.models.camera_tracker import ACCEPTED, NOT_THERE
 from sim_bridge.models.gimbal import (
     MANAGER_RANGES_RAD,
     body_to_ned,
@@ -79,6 +80,14 @@ GIMBAL_CAP_FLAGS = (  # the plant's pan-tilt mount: pitch and yaw, following the
     | mavlink.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_FOLLOW
     | mavlink.GIMBAL_MANAGER_CAP_FLAGS_HAS_YAW_LOCK
 )
+
+# A camera with a tracker (scenario [camera] tracker = "commanded"), as CAMERA_INFORMATION says it.
+CAMERA_CAP_FLAGS = (
+    mavlink.CAMERA_CAP_FLAGS_HAS_TRACKING_POINT | mavlink.CAMERA_CAP_FLAGS_HAS_TRACKING_RECTANGLE
+)
+# The camera tracker's outcomes (sim_bridge.models.camera_tracker) as MAV_RESULT: a point with
+# nothing to track there is FAILED ("valid, but execution has failed"), bad values are DENIED.
+TRACKER_RESULTS = {ACCEPTED: mavlink.MAV_RESULT_ACCEPTED, NOT_THERE: mavlink.MAV_RESULT_FAILED}
 
 # Streams a client may switch on with SET_MESSAGE_INTERVAL but that are off by default.
 OPTIONAL_STREAMS = ("ATTITUDE_QUATERNION", "EKF_STATUS_REPORT")
@@ -539,6 +548,7 @@ class Plant:
             "PING": self._ping,
             "AUTOPILOT_VERSION": self._autopilot_version,
             "GIMBAL_MANAGER_INFORMATION": self._gimbal_manager_information,
+            "CAMERA_INFORMATION": self._camera_information,
         }
 
     @property
@@ -681,6 +691,27 @@ class Plant:
         )
         return [(COMPID_AUTOPILOT, msg)]
 
+    def _camera_information(self) -> list[tuple[int, Any]]:
+        """The camera's, on request: its image size and its tracker (no definition file)."""
+        cam = self.scenario.camera
+        msg = self._mav.camera_information_encode(
+            self.clock.time_boot_ms,
+            b"sim_bridge".ljust(32, b"\0"),
+            b"tracking camera".ljust(32, b"\0"),
+            0,
+            math.nan,
+            math.nan,
+            math.nan,
+            cam.width_px,
+            cam.height_px,
+            0,
+            CAMERA_CAP_FLAGS,
+            0,
+            b"",
+            COMPID_GIMBAL if self.has_gimbal else 0,
+        )
+        return [(COMPID_CAMERA, msg)]
+
     def _param_request_read(self, msg: Any) -> None:
         """PARAM_REQUEST_READ by name (param_index -1) or index, answered as the autopilots do:
         one PARAM_VALUE, or nothing for a name they do not have."""
@@ -746,6 +777,9 @@ class Plant:
             )
             self._send(COMPID_CAMERA, msg)
             return
+        if det.lost:
+            self._send_lost(det.source)
+            return
         if self.has_gimbal:  # the capture's stamp and pose: the gimbal status just before it
             status = self._gimbal_status(ms, det.roll, det.pitch, det.pan, det.tilt, 0.0, 0.0)
             self._send(COMPID_GIMBAL, status)
@@ -781,6 +815,19 @@ class Plant:
                 math.atan2(det.ve, det.vn),
                 math.nan,
             )
+        self._send(COMPID_CAMERA, msg)
+
+    def _send_lost(self, source: str) -> None:
+        """The camera's tracker lost the car: one status in ERROR with no target, then silence."""
+        error = mavlink.CAMERA_TRACKING_STATUS_FLAGS_ERROR
+        if source == "image":
+            nan = (math.nan,) * 7
+            msg = self._mav.camera_tracking_image_status_encode(
+                error, mavlink.CAMERA_TRACKING_MODE_NONE, 0, *nan  # target_data 0: none
+            )
+        else:
+            nan = (math.nan,) * 9
+            msg = self._mav.camera_tracking_geo_status_encode(error, 0, 0, *nan)
         self._send(COMPID_CAMERA, msg)
 
     # --- input ---------------------------------------------------------------------------
@@ -927,8 +974,10 @@ class Plant:
                     _as_int(p[4]) or 0,
                 )
                 result = mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
-        elif comp in (COMPID_CAMERA, COMPID_GIMBAL):
-            pass  # the camera and the gimbal take no other command: UNSUPPORTED
+        elif comp == COMPID_CAMERA:
+            result, follow_up = self._camera_command(cmd, p)
+        elif comp == COMPID_GIMBAL:
+            pass  # the gimbal takes no other command: UNSUPPORTED
         elif cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             result = ap.arm_disarm(p[0] > 0.5, p[1] == FORCE_DISARM_MAGIC)
         elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
@@ -955,6 +1004,27 @@ class Plant:
         for name in follow_up:
             for compid, out in self._build(name):
                 self._send(compid, out)
+
+    def _camera_command(self, cmd: int, p: list[float]) -> tuple[int, list[str]]:
+        """A command to the camera: with a tracker (scenario tracker = "commanded") its track
+        and stop commands and CAMERA_INFORMATION on request; anything else UNSUPPORTED."""
+        tracker = self.camera.tracker
+        t = self.clock.t_s
+        if tracker is None:
+            return mavlink.MAV_RESULT_UNSUPPORTED, []
+        info = mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION
+        if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE and _as_int(p[0]) == info:
+            return mavlink.MAV_RESULT_ACCEPTED, ["CAMERA_INFORMATION"]
+        if cmd == mavlink.MAV_CMD_CAMERA_TRACK_POINT:
+            outcome = tracker.track_point(t, p[0], p[1], p[2], self.world.car_in_image())
+        elif cmd == mavlink.MAV_CMD_CAMERA_TRACK_RECTANGLE:
+            outcome = tracker.track_rectangle(t, (p[0], p[1], p[2], p[3]), self.world.car_in_image())
+        elif cmd == mavlink.MAV_CMD_CAMERA_STOP_TRACKING:
+            tracker.stop(t)
+            outcome = ACCEPTED
+        else:
+            return mavlink.MAV_RESULT_UNSUPPORTED, []
+        return TRACKER_RESULTS.get(outcome, mavlink.MAV_RESULT_DENIED), []
 
     def _stream_name(self, msg_id: int | None) -> str | None:
         """The name of a message the plant can produce, by id."""

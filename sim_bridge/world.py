@@ -16,7 +16,7 @@ import numpy as np
 import pymap3d
 
 from sim_bridge.autopilot import FLAVOURS, Autopilot
-from sim_bridge.models.camera import CameraModel, in_view
+from sim_bridge.models.camera import CameraModel, in_view, seen_at
 from sim_bridge.models.gimbal import Gimbal
 from sim_bridge.report import GroundTruth, Sample
 from sim_bridge.scenario import Scenario
@@ -70,6 +70,10 @@ class World:
         )
         self.ground_truth.record(self.truth)
         return self.truth
+
+    def car_in_image(self) -> tuple[float, float] | None:
+        """Where the camera sees the car now (normalised image point), if it does."""
+        return seen_at(self.scenario.camera, self.vehicle.state, self.gimbal.pose, self.target.state, 0.0)
 
     def geodetic(self, north: float, east: float, down: float) -> tuple[float, float, float]:
         """A local NED point (m) as latitude, longitude (deg) and altitude AMSL (m) about home."""

@@ -10,6 +10,10 @@ its capture time. Sources:
 - ``geo``: a geodetic fix of the target (CAMERA_TRACKING_GEO_STATUS), noise_m per axis;
 - ``follow_target``: a phone's GPS on the target (FOLLOW_TARGET). A beacon does not need the
   camera: field of view and occlusion do not stop it, dropouts and noise do.
+
+With ``tracker = "commanded"`` an image or geo camera reports only while its own tracker
+(sim_bridge.models.camera_tracker) is locked on the car; the frame that loses it makes one
+report with ``lost`` set instead of a point.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from sim_bridge.models.camera_tracker import CameraTracker
 from sim_bridge.models.gimbal import GimbalPose, camera_to_ned
 from sim_bridge.models.target import TargetTruth
 from sim_bridge.models.vehicle import VehicleState
@@ -49,6 +54,7 @@ class Camera:
     pan_deg: float = 0.0
     tilt_deg: float = 45.0  # down from the horizon
     gimbal: bool = True  # on a pan-tilt gimbal the autopilot manages; False: fixed at pan/tilt
+    tracker: str = "always"  # "commanded": a MAVLink camera's tracker, started by command
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,7 +63,8 @@ class Detection:
 
     ``capture_t_s`` is when the scene was seen; ``roll``, ``pitch``, ``yaw`` (rad) and ``pan``,
     ``tilt`` (rad) are the airframe and mount at that instant; ``sigma`` is the noise's standard
-    deviation (px for image, m for geo and beacon); ``false_hit`` is ground truth for tests.
+    deviation (px for image, m for geo and beacon); ``false_hit`` is ground truth for tests;
+    ``lost``: the camera's tracker lost the car in this frame (no point, no position).
     """
 
     capture_t_s: float
@@ -77,6 +84,7 @@ class Detection:
     pan: float = 0.0
     tilt: float = 0.0
     false_hit: bool = False
+    lost: bool = False
 
 
 def project(
@@ -101,6 +109,15 @@ def in_view(
     return p is not None and 0.0 <= p[0] <= 1.0 and 0.0 <= p[1] <= 1.0
 
 
+def seen_at(
+    cam: Camera, vehicle: VehicleState, pose: GimbalPose, target: TargetTruth, ground_down_m: float
+) -> tuple[float, float] | None:
+    """Where in the image the target is seen now (in view and not hidden), noise-free; else None."""
+    if not (target.visible and in_view(cam, vehicle, pose, target, ground_down_m)):
+        return None
+    return project(cam, vehicle, pose, target.north, target.east, ground_down_m)
+
+
 class CameraModel:
     """Captures at rate_hz and releases each detection latency_s later (a FIFO on plant time)."""
 
@@ -114,6 +131,7 @@ class CameraModel:
         self.captures = 0
         self.dropped = 0
         self.false_hits = 0
+        self.tracker = CameraTracker(cam.width_px, cam.height_px) if cam.tracker == "commanded" else None
 
     def capture(
         self,
@@ -134,6 +152,8 @@ class CameraModel:
         if view is None and cam.source != "follow_target":
             view = in_view(cam, vehicle, pose, target, self.ground_down_m)
         seen = cam.source == "follow_target" or (target.visible and bool(view))
+        if self.tracker is not None and not self._still_tracked(t_s, seen):
+            return
         if not seen:
             return
         self.captures += 1
@@ -157,6 +177,18 @@ class CameraModel:
         else:
             det = self._geo(target, false_hit, at)
         self.queue.append(det)
+
+    def _still_tracked(self, t_s: float, seen: bool) -> bool:
+        """The camera's tracker is locked on and this frame shows the car; a frame that does not
+        loses it, said by one report with ``lost`` set."""
+        tracker = self.tracker
+        assert tracker is not None
+        if not tracker.tracking:
+            return False
+        if not seen:
+            tracker.lose(t_s)
+            self.queue.append(Detection(capture_t_s=t_s, source=self.cam.source, lost=True))
+        return seen
 
     def _image(
         self,
