@@ -1,4 +1,5 @@
-"""What the tracker asks the shell to do: setpoints, mode requests, notices, gimbal, telemetry.
+"""What the tracker asks the shell to do: setpoints, mode requests, notices, gimbal, camera,
+telemetry.
 
 The tracker (companion.tracker) returns these; the asyncio shell (companion.app) carries them
 out through a backend (companion.mavlink). Plain frozen values, no behaviour (but Record
@@ -54,6 +55,21 @@ class GimbalPoint:
 @dataclass(frozen=True, slots=True)
 class RequestGimbalInformation:
     """MAV_CMD_REQUEST_MESSAGE for GIMBAL_MANAGER_INFORMATION: is there a gimbal to take?"""
+
+
+@dataclass(frozen=True, slots=True)
+class CameraTrackPoint:
+    """MAV_CMD_CAMERA_TRACK_POINT to the camera: track what is at (x, y) within radius
+    (normalised image: x right, y down, 0..1; radius 1 = the image's width)."""
+
+    x: float
+    y: float
+    radius: float
+
+
+@dataclass(frozen=True, slots=True)
+class CameraStopTracking:
+    """MAV_CMD_CAMERA_STOP_TRACKING to the camera."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,6 +142,8 @@ Action = (
     | GimbalTake
     | GimbalPoint
     | RequestGimbalInformation
+    | CameraTrackPoint
+    | CameraStopTracking
     | ReadParams
     | SendParam
     | NamedValues

@@ -109,7 +109,7 @@ class App:
         self.state_changed = asyncio.Event()  # set on every vehicle event the bring-up waits on
         self.height_m: float | None = None
         self._tasks: set[asyncio.Task[Any]] = set()
-        self._mode_tasks: set[asyncio.Task[Any]] = set()
+        self._awaited: set[asyncio.Task[Any]] = set()  # commands the shutdown waits for (hold, camera)
         self.closing = False
         self.link_failure: str | None = None  # the vehicle link ended for good: run() raises it
         self.interrupted_by: str | None = None  # the signal that stopped the app (SIGINT, SIGTERM)
@@ -158,9 +158,9 @@ class App:
                     if a.severity <= GCS_MAX_SEVERITY:
                         self.backend.statustext(a.text, a.severity)
                 case act.RequestMode():
-                    task = self._spawn(self._request_mode(a.kind))
-                    self._mode_tasks.add(task)
-                    task.add_done_callback(self._mode_tasks.discard)
+                    self._spawn_awaited(self._request_mode(a.kind))
+                case act.CameraTrackPoint() | act.CameraStopTracking():
+                    self._spawn_awaited(self._camera_command(a))
                 case act.GimbalTake():
                     self._spawn(self._gimbal_take())
                 case act.RequestGimbalInformation():
@@ -175,6 +175,12 @@ class App:
         self._tasks.add(task)
         task.add_done_callback(self._tasks.discard)
         return task
+
+    def _spawn_awaited(self, coro: Any) -> None:
+        """A command the shutdown waits for (SHUTDOWN_TIMEOUT_S at most) before it closes the link."""
+        task = self._spawn(coro)
+        self._awaited.add(task)
+        task.add_done_callback(self._awaited.discard)
 
     def _flavour(self) -> Flavour | None:
         """The autopilot's flavour, once the tracker knows which autopilot it is."""
@@ -196,6 +202,11 @@ class App:
         if not ok and not self.closing:
             self._tell(ev.CommandFailed(kind, reason))
         return ok
+
+    async def _camera_command(self, a: act.CameraTrackPoint | act.CameraStopTracking) -> None:
+        ok, reason = await self.backend.camera_command(a)
+        kind = "track_point" if isinstance(a, act.CameraTrackPoint) else "stop_tracking"
+        self._tell(ev.CameraCommandDone(kind, ok, reason))
 
     async def _gimbal_take(self) -> None:
         ok, reason = await self.backend.gimbal_take()
@@ -396,10 +407,10 @@ class App:
             last = self.tracker.shutdown()
             self.execute(last, self.clock.now_s())
             hold_asked = any(isinstance(a, act.RequestMode) and a.kind == "hold" for a in last)
-            holds = [t for t in self._mode_tasks if not t.done()]
-            if holds and self.link_failure is None:  # nobody can answer on a dead link
+            pending = [t for t in self._awaited if not t.done()]
+            if pending and self.link_failure is None:  # nobody can answer on a dead link
                 with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(asyncio.gather(*holds), SHUTDOWN_TIMEOUT_S)
+                    await asyncio.wait_for(asyncio.gather(*pending), SHUTDOWN_TIMEOUT_S)
             self._say_safe_stop(hold_asked and self.link_failure is None)
             for task in list(self._tasks):
                 task.cancel()

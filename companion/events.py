@@ -174,6 +174,7 @@ class StatusText:
 class CommandAck:
     command: int
     result: int
+    compid: int  # the component that answered (the autopilot, the camera)
 
 
 @dataclass(frozen=True, slots=True)
@@ -201,6 +202,16 @@ class CommandFailed:
     reason: str
 
 
+@dataclass(frozen=True, slots=True)
+class CameraCommandDone:
+    """The camera's answer to a track ("track_point") or stop ("stop_tracking") command, after
+    its retries: accepted, or the reason it was not (a MAV_RESULT's name, or no COMMAND_ACK)."""
+
+    kind: str
+    accepted: bool
+    reason: str
+
+
 Event = (
     Heartbeat
     | LocalPosition
@@ -222,4 +233,5 @@ Event = (
     | BringupStarted
     | BringupDone
     | CommandFailed
+    | CameraCommandDone
 )

@@ -4,6 +4,7 @@
 - the detection intake (intake.DetectionIntake): detections to the estimator;
 - the control step (control_step.ControlStep): estimate -> law -> limits -> altitude -> setpoint;
 - the gimbal (gimbal.GimbalPointer) and the step's report (report.StepReport);
+- the camera's own tracker, started when the app takes command (camera_track.CameraTrack);
 - the settings a GCS may change in flight (ground_params.GroundParams: TRK_R, TRK_R_MAX, TRK_ALT).
 
 The asyncio shell (companion.app) delivers every event to ``handle`` (vehicle state,
@@ -27,6 +28,7 @@ from companion.config import Config, within_range
 from companion.control.autopilot_limits import fly_within
 from companion.estimation.confirmation import ConfirmationParams
 from companion.estimation.estimator import EstimatorParams, TargetEstimator, TargetSource
+from companion.tracking.camera_track import CameraTrack
 from companion.tracking.control_step import ControlStep, Step
 from companion.tracking.counters import TrackerCounters
 from companion.tracking.gimbal import GimbalPointer
@@ -68,6 +70,7 @@ class Tracker:
         self.modes = ModeMachine(cfg.tracker, cfg.vehicle.autopilot, engage)
         self.intake = DetectionIntake(cfg, estimator, self.counters)
         self.gimbal = GimbalPointer(cfg.tracker.gimbal, cfg.camera)
+        self.camera_track = CameraTrack(cfg.camera)
         ap = self.modes.autopilot
         self.control = ControlStep(cfg, ap.name if ap is not None else None, self.counters, self.gimbal.moves)
         self.limit_reading = LimitReading(cfg.tracker.read_limits)
@@ -146,14 +149,18 @@ class Tracker:
                 return self.modes.on_bringup_done()
             case ev.CommandFailed():
                 return self.modes.on_command_failed(e)
+            case ev.CameraCommandDone():
+                return self.camera_track.on_answer(e)
         return []
 
     def on_heartbeat(self, hb: ev.Heartbeat, now_s: float) -> list[Action]:
         """An autopilot HEARTBEAT (the backend filtered it by sysid/compid and decoded its mode)."""
-        known = self.modes.autopilot is not None
+        known, engaged = self.modes.autopilot is not None, self.modes.engaged
         out = self.modes.on_heartbeat(hb, now_s, have_state=self.vehicle_t_s is not None)
         if not known:
             self.control.for_autopilot(hb.mode.flavour)
+        if self.modes.engaged and not engaged:
+            out += self.camera_track.on_engaged()
         return out
 
     def on_attitude(self, a: ev.Attitude) -> list[Action]:
@@ -351,12 +358,13 @@ class Tracker:
         return [sp]
 
     def shutdown(self) -> list[Action]:
-        """SIGINT/SIGTERM: a zero-velocity setpoint and, if we had control, the hold mode."""
+        """SIGINT/SIGTERM: a zero-velocity setpoint and, if we had control, the hold mode; the
+        camera's track stopped if the app started it."""
         out: list[Action] = [Notice("shutting down")]
         stamp = self.last_setpoint.time_boot_ms if self.last_setpoint else 0
         if self.mode not in (Mode.PILOT, Mode.LINK_LOST):
             out.append(Setpoint(0.0, 0.0, 0.0, 0.0, stamp))
-        return out + self.modes.release()
+        return out + self.modes.release() + self.camera_track.on_release()
 
     def counter_values(self) -> dict[str, int]:
         return self.counters.shutdown_values()

@@ -11,9 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.config_keys import integer, integers, number
+from companion.config_keys import choice, integer, integers, number
 
 GRAVITY_M_S2 = 9.80665  # standard gravity
+START_TRACKER = ("off", "on_engage")  # [camera] start_tracker
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,3 +104,21 @@ class CameraConfig:
         (100,), 1, 255,
         "component ids allowed to send detections on the vehicle link (100 = `MAV_COMP_ID_CAMERA`)",
     )  # fmt: skip
+    start_tracker: str = choice(
+        "off",
+        START_TRACKER,
+        "the camera's own tracker (a MAVLink camera that tracks, camera protocol v2): `on_engage`"
+        " sends `MAV_CMD_CAMERA_TRACK_POINT` (the image centre, `tracker_radius`) to the first of"
+        " `compids` each time the app takes command (the vehicle in OFFBOARD/GUIDED with the app"
+        " streaming), and `MAV_CMD_CAMERA_STOP_TRACKING` at the safe stop if the camera took it;"
+        " the answer is logged and sent as STATUSTEXT. `off`: nothing is sent (a camera that"
+        " always reports, or one a ground station starts)",
+    )
+    tracker_radius: float = number(
+        0.1,
+        "",
+        0.0,
+        1.0,
+        "the radius of that point, normalised (1 = the image's width): the car must be this near"
+        " the image centre for the camera to lock on",
+    )

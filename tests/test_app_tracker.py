@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from companion import events as ev
-from companion.actions import Notice, RequestMode, Setpoint
+from companion.actions import CameraStopTracking, CameraTrackPoint, Notice, RequestMode, Setpoint
 from companion.config import Config
 from companion.estimation.estimator import EstimatorParams, TargetEstimator
 from companion.tracker import Tracker
@@ -271,3 +271,35 @@ def test_a_car_seen_again_during_the_search_is_tracked() -> None:
     fly(tr, 5.0, 6.0)
     assert tr.mode == Mode.TRACK
     assert tr.transitions[-2:] == [("COAST", "SEARCH"), ("SEARCH", "TRACK")]
+
+
+def with_camera_tracker(**tracker: object) -> Tracker:
+    cfg = Config()
+    cam = replace(cfg.camera, start_tracker="on_engage", tracker_radius=0.2)
+    cfg = replace(cfg, camera=cam, tracker=replace(cfg.tracker, **tracker))
+    return Tracker(cfg, TargetEstimator(EstimatorParams()), engage=False)
+
+
+def test_the_cameras_tracker_is_started_each_time_we_take_command_and_stopped_at_the_safe_stop() -> None:
+    tr = with_camera_tracker(retake_control=True)
+    fly(tr, 0.0, 1.0, target_speed=None)  # streaming, nothing seen: the camera reports only once told
+    assert tr.mode == Mode.WAIT_TARGET
+    assert CameraTrackPoint(0.5, 0.5, 0.2) in tr.on_heartbeat(hb(PX4_OFFBOARD), 1.0)  # the pilot's switch
+    assert not any(isinstance(a, CameraTrackPoint) for a in tr.on_heartbeat(hb(PX4_OFFBOARD), 2.0))
+    said = tr.handle(ev.CameraCommandDone("track_point", False, "FAILED"), 2.0)
+    assert said == [Notice("camera: no track at the centre: FAILED", 4)]
+    tr.on_heartbeat(hb(PX4_POSCTL), 3.0)
+    assert CameraTrackPoint(0.5, 0.5, 0.2) in tr.on_heartbeat(hb(PX4_OFFBOARD), 4.0)  # handed back
+    tr.handle(ev.CameraCommandDone("track_point", True, ""), 4.0)
+    assert CameraStopTracking() in tr.shutdown()
+
+
+def test_a_track_the_camera_refused_is_not_stopped_and_with_start_tracker_off_none_is_asked() -> None:
+    tr = with_camera_tracker()
+    fly(tr, 0.0, 1.0, target_speed=None)
+    tr.on_heartbeat(hb(PX4_OFFBOARD), 1.0)
+    tr.handle(ev.CameraCommandDone("track_point", False, "no COMMAND_ACK"), 2.0)
+    assert not any(isinstance(a, CameraStopTracking) for a in tr.shutdown())
+    tr = make()
+    actions = fly(tr, 0.0, 2.0) + tr.on_heartbeat(hb(PX4_OFFBOARD), 2.0) + tr.shutdown()
+    assert not any(isinstance(a, CameraTrackPoint | CameraStopTracking) for a in actions)

@@ -13,7 +13,7 @@ backend feeds MAVSDK from it through a raw:// connection), so one rule decides w
   only after link_timeout_s without a HEARTBEAT from it);
 - detections and gimbal attitude (decode.DETECTION_TYPES) only from the allowed camera
   components and only from that same address (the autopilot or mavlink-router forwards the
-  camera's messages from there);
+  camera's messages from there); so too a camera's COMMAND_ACK (to `camera_command`);
 - on a --detections link, detections only from one sender: ``[detections] peer`` or, if that
   is "", the first sender of a detection;
 - parameter requests (decode.PARAM_REQUEST_TYPES) from any sysid (the GCS's 255), but only
@@ -39,7 +39,14 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from companion import events as ev
-from companion.actions import GimbalPoint, NamedValues, SendParam, Setpoint
+from companion.actions import (
+    CameraStopTracking,
+    CameraTrackPoint,
+    GimbalPoint,
+    NamedValues,
+    SendParam,
+    Setpoint,
+)
 from companion.clocks import Clock, WallClock
 from companion.config import Config, parse_peer
 from companion.errors import UsageError
@@ -104,6 +111,10 @@ class Backend(Protocol):
 
     def read_params(self, names: tuple[str, ...]) -> None:
         """PARAM_REQUEST_READ for each name: each answer comes back as a PARAM_VALUE."""
+
+    async def camera_command(self, a: CameraTrackPoint | CameraStopTracking) -> tuple[bool, str]:
+        """A camera command to the first of camera.compids, retried as the autopilot's are;
+        (accepted, reason if not)."""
 
     def param_value(self, p: SendParam) -> None:
         """PARAM_VALUE of one of the app's own parameters (REAL32), from the app's component."""
@@ -192,7 +203,7 @@ class LinkBackend:
         self.pinned_peer: Address = None  # pin_vehicle_peer: the only address the autopilot speaks from
         self.last_statustext = ""
         self._heard: set[tuple[str, int, int, Address]] | None = None  # -v: each kind of message said once
-        self._acks: dict[int, asyncio.Queue[int]] = {}
+        self._acks: dict[tuple[int, int], asyncio.Queue[int]] = {}  # (compid, command) awaited
         self._tasks: set[asyncio.Task[Any]] = set()  # done ones leave (see _spawn)
 
     # ---- lifecycle -------------------------------------------------------------------
@@ -281,7 +292,7 @@ class LinkBackend:
             self._on_param_request(msg)
             return
         if t in VEHICLE_TYPES:
-            allowed = autopilot
+            allowed = autopilot or (t == "COMMAND_ACK" and self.sources.from_camera(sysid, compid))
             reason = "rx_wrong_address"
         elif t in DETECTION_TYPES:
             allowed = self.sources.detection_allowed(t, sysid, compid)
@@ -333,7 +344,7 @@ class LinkBackend:
         if e is None:
             return
         if isinstance(e, ev.CommandAck):
-            q = self._acks.get(e.command)
+            q = self._acks.get((e.compid, e.command))
             if q is not None:
                 q.put_nowait(e.result)
         elif isinstance(e, ev.StatusText):

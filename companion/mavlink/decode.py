@@ -77,6 +77,10 @@ class SourceFilter:
     def from_autopilot(self, sysid: int, compid: int) -> bool:
         return sysid == self.sysid and compid == self.compid
 
+    def from_camera(self, sysid: int, compid: int) -> bool:
+        """One of the allowed camera components (its COMMAND_ACK answers a camera command)."""
+        return sysid == self.sysid and compid in self._cameras
+
     def detection_allowed(self, msg_type: str, sysid: int, compid: int) -> bool:
         allowed = self._gimbal if msg_type == "GIMBAL_DEVICE_ATTITUDE_STATUS" else self._cameras
         return sysid == self.sysid and compid in allowed
@@ -257,4 +261,4 @@ class Decoder:
         return ev.StatusText(m.severity, text.rstrip("\x00").strip())
 
     def _command_ack(self, m: Any) -> ev.Event | None:
-        return ev.CommandAck(m.command, m.result)
+        return ev.CommandAck(m.command, m.result, m.get_srcComponent())

@@ -35,7 +35,14 @@ from mavsdk.mavsdk import Configuration, Mavsdk
 from mavsdk.plugins.mavlink_direct import MavlinkDirect, MavlinkMessage
 from mavsdk.plugins.offboard import Offboard, VelocityBodyYawspeed
 
-from companion.actions import GimbalPoint, NamedValues, SendParam, Setpoint
+from companion.actions import (
+    CameraStopTracking,
+    CameraTrackPoint,
+    GimbalPoint,
+    NamedValues,
+    SendParam,
+    Setpoint,
+)
 from companion.clocks import Clock
 from companion.config import Config
 from companion.mavlink.backend import LinkBackend, OnEvent
@@ -46,6 +53,7 @@ from companion.mavlink.wire import (
     GIMBAL_POINT_FLAGS,
     MAV_CMD_REQUEST_MESSAGE,
     RESULT_NAMES,
+    camera_command,
 )
 
 DISCOVERY_TIMEOUT_S = 3600.0  # WAIT_VEHICLE shows the wait; the user stops it with Ctrl-C
@@ -145,14 +153,18 @@ class MavsdkBackend(LinkBackend):
 
     # ---- commands --------------------------------------------------------------------
 
-    async def _command_long(self, command: int, params: tuple[float, ...]) -> tuple[bool, str]:
+    async def _command_long(
+        self, command: int, params: tuple[float, ...], compid: int | None = None
+    ) -> tuple[bool, str]:
+        """COMMAND_LONG to the autopilot (or compid, of its system), MAVSDK waiting for the ACK."""
         await self._ready.wait()
         assert self._direct is not None
         vc = self.cfg.vehicle
+        compid = vc.compid if compid is None else compid
         p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
-        fields = {"target_system": vc.sysid, "target_component": vc.compid, "command": command,
+        fields = {"target_system": vc.sysid, "target_component": compid, "command": command,
                   "confirmation": 0} | {f"param{i + 1}": p[i] for i in range(7)}  # fmt: skip
-        msg = MavlinkMessage("COMMAND_LONG", vc.own_sysid, vc.own_compid, vc.sysid, vc.compid,
+        msg = MavlinkMessage("COMMAND_LONG", vc.own_sysid, vc.own_compid, vc.sysid, compid,
                              json.dumps(fields))  # fmt: skip
         try:
             ack = await self._direct.send_command(msg)
@@ -203,6 +215,18 @@ class MavsdkBackend(LinkBackend):
         return await self._command_long(
             MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, (vc.own_sysid, vc.own_compid, -1, -1, 0, 0, 0)
         )
+
+    async def camera_command(self, a: CameraTrackPoint | CameraStopTracking) -> tuple[bool, str]:
+        """Retried on a refusal as set_mode is (MAVSDK retries an unanswered one itself)."""
+        command, params = camera_command(a)
+        tc = self.cfg.tracker
+        ok, reason = False, ""
+        for attempt in range(tc.command_retries + 1):
+            ok, reason = await self._command_long(command, params, self.cfg.camera.compids[0])
+            if ok or reason == "UNSUPPORTED" or attempt == tc.command_retries:
+                break
+            await self.clock.sleep(tc.command_timeout_s)
+        return ok, reason
 
     # ---- fire-and-forget messages -----------------------------------------------------
 

@@ -10,7 +10,14 @@ import asyncio
 import math
 from pathlib import Path
 
-from companion.actions import GimbalPoint, NamedValues, SendParam, Setpoint
+from companion.actions import (
+    CameraStopTracking,
+    CameraTrackPoint,
+    GimbalPoint,
+    NamedValues,
+    SendParam,
+    Setpoint,
+)
 from companion.clocks import Clock
 from companion.config import Config
 from companion.mavlink.backend import LinkBackend, OnEvent
@@ -22,6 +29,7 @@ from companion.mavlink.wire import (
     MAV_FRAME_BODY_NED,
     RESULT_NAMES,
     TYPE_MASK_VEL_YAWRATE,
+    camera_command,
     mavlink2,
 )
 
@@ -98,22 +106,22 @@ class PymavlinkBackend(LinkBackend):
         params: tuple[float, ...],
         retries: int | None = None,
         timeout_s: float | None = None,
+        compid: int | None = None,
     ) -> tuple[bool, str]:
-        """COMMAND_LONG, waiting for its COMMAND_ACK; refused or unanswered: retried."""
-        tc = self.cfg.tracker
+        """COMMAND_LONG to the autopilot (or another component of its system), waiting for
+        that component's COMMAND_ACK; refused or unanswered: retried."""
+        tc, vc = self.cfg.tracker, self.cfg.vehicle
         retries = tc.command_retries if retries is None else retries
         timeout_s = tc.command_timeout_s if timeout_s is None else timeout_s
+        compid = vc.compid if compid is None else compid
         p = [*params, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0][:7]
         q: asyncio.Queue[int] = asyncio.Queue()
-        self._acks[command] = q
+        self._acks[(compid, command)] = q
         reason = "no COMMAND_ACK"
         try:
             for attempt in range(retries + 1):
-                self.vehicle.send(
-                    mavlink2.MAVLink_command_long_message(
-                        self.cfg.vehicle.sysid, self.cfg.vehicle.compid, command, attempt, *p
-                    )
-                )
+                msg = mavlink2.MAVLink_command_long_message(vc.sysid, compid, command, attempt, *p)
+                self.vehicle.send(msg)
                 try:
                     while True:
                         result = await self.clock.wait_for(q.get(), timeout_s)
@@ -125,13 +133,13 @@ class PymavlinkBackend(LinkBackend):
                 if result == 0:
                     return True, ""
                 reason = RESULT_NAMES.get(result, str(result))
-                if self.last_statustext:
+                if self.last_statustext and compid == vc.compid:  # the autopilot's reason, said
                     reason += f" ({self.last_statustext})"
                 if result in (3,) or attempt == retries:  # UNSUPPORTED will not change with a retry
                     break
                 await self.clock.sleep(timeout_s)  # back off before the retry: the autopilot is busy
         finally:
-            self._acks.pop(command, None)
+            self._acks.pop((compid, command), None)
         return False, reason
 
     async def set_mode(self, flavour: Flavour, kind: str) -> tuple[bool, str]:
@@ -150,6 +158,10 @@ class PymavlinkBackend(LinkBackend):
         return await self.command(
             MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, (vc.own_sysid, vc.own_compid, -1, -1, 0, 0, 0)
         )
+
+    async def camera_command(self, a: CameraTrackPoint | CameraStopTracking) -> tuple[bool, str]:
+        command, params = camera_command(a)
+        return await self.command(command, params, compid=self.cfg.camera.compids[0])
 
     def request_gimbal_information(self) -> None:
         vc = self.cfg.vehicle

@@ -14,6 +14,8 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from companion.actions import CameraStopTracking, CameraTrackPoint
+
 MAV_FRAME_BODY_NED = mavlink2.MAV_FRAME_BODY_NED
 # SET_POSITION_TARGET_LOCAL_NED: velocity and yaw rate only (position, acceleration, yaw ignored).
 TYPE_MASK_VEL_YAWRATE = 0x05C7
@@ -28,19 +30,34 @@ GIMBAL_POINT_FLAGS = (
 )
 MAV_CMD_REQUEST_MESSAGE = mavlink2.MAV_CMD_REQUEST_MESSAGE
 GIMBAL_MANAGER_INFORMATION_ID = mavlink2.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION
+MAV_CMD_CAMERA_TRACK_POINT = mavlink2.MAV_CMD_CAMERA_TRACK_POINT  # 2004
+MAV_CMD_CAMERA_STOP_TRACKING = mavlink2.MAV_CMD_CAMERA_STOP_TRACKING  # 2010
 _RESULTS = mavlink2.enums["MAV_RESULT"]
 _END = mavlink2.MAV_RESULT_ENUM_END
 RESULT_NAMES = {k: e.name.removeprefix("MAV_RESULT_") for k, e in _RESULTS.items() if k != _END}
 RESULT_NAMES[6] = "CANCELLED"  # MAVLink's, newer than this pymavlink's dialect
 
+
+
+def camera_command(a: CameraTrackPoint | CameraStopTracking) -> tuple[int, tuple[float, ...]]:
+    """The COMMAND_LONG (command, params) of a camera action. Target camera id (param 4 of the
+    track point, param 1 of the stop) 0: the component addressed is the camera."""
+    if isinstance(a, CameraTrackPoint):
+        return MAV_CMD_CAMERA_TRACK_POINT, (a.x, a.y, a.radius, 0.0)
+    return MAV_CMD_CAMERA_STOP_TRACKING, (0.0,)
+
+
 __all__ = [
     "GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME",
     "GIMBAL_MANAGER_INFORMATION_ID",
     "GIMBAL_POINT_FLAGS",
+    "MAV_CMD_CAMERA_STOP_TRACKING",
+    "MAV_CMD_CAMERA_TRACK_POINT",
     "MAV_CMD_REQUEST_MESSAGE",
     "MAV_FRAME_BODY_NED",
     "RESULT_NAMES",
     "TYPE_MASK_VEL_YAWRATE",
+    "camera_command",
     "mavlink2",
     "mavutil",
 ]
