@@ -6,6 +6,7 @@ MAVLink camera with a tracker (scenario `[camera] tracker = "commanded"`)."""
 from __future__ import annotations
 
 import logging
+from collections.abc import Awaitable, Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from companion.app import App
 from companion.config import Config, load_config
 from companion.evaluation.bounds import PAPER_CONFIG
-from companion.evaluation.flight import Flight, fly
+from companion.evaluation.flight import Flight, FlightResult, fly
 from companion.tracking.modes import Mode
 from sim_bridge import Plant, load_scenario
 
@@ -49,35 +50,45 @@ class Pilot:
             self.gcs.close()
 
 
-async def fly_with_pilot(cfg: Config, also: object = None) -> tuple[object, Pilot]:
+GcsHook = Callable[[Plant, Pilot], Awaitable[None]]  # what the ground station does once OFFBOARD
+
+
+async def fly_with_pilot(
+    cfg: Config, also: GcsHook | None = None, backend: str = "pymavlink"
+) -> FlightResult:
+    """The camera-tracker scenario on PX4, the app engaged by the Pilot (and also, if given)."""
     port = free_udp_port()
     pilot = Pilot(port)
 
     async def hook(plant: Plant, app: App) -> None:
         await pilot(plant, app)
         if also is not None:
-            await also(plant, pilot)  # type: ignore[operator]
+            await also(plant, pilot)
 
     try:
-        flight = await fly(Flight(SCENARIO, cfg, "px4", lockstep=True, engage=False, plant_port=port), hook)
+        lockstep = backend == "pymavlink"  # MAVSDK stamps its setpoints with its own clock: a speed-up
+        how = Flight(SCENARIO, cfg, "px4", lockstep=lockstep, speedup=3.0, backend=backend, engage=False,
+                     plant_port=port)  # fmt: skip
+        flight = await fly(how, hook)
     finally:
         pilot.close()
-    return flight, pilot
+    return flight
 
 
+@pytest.mark.parametrize("backend", ["pymavlink", "mavsdk"])
 async def test_on_engage_the_app_starts_the_cameras_tracker_tracks_and_stops_it_at_the_safe_stop(
-    caplog: pytest.LogCaptureFixture,
+    backend: str, caplog: pytest.LogCaptureFixture
 ) -> None:
     caplog.set_level(logging.INFO, "companion")
-    flight, _ = await fly_with_pilot(config("on_engage"))
-    tr, plant = flight.app.tracker, flight.plant  # type: ignore[attr-defined]
+    flight = await fly_with_pilot(config("on_engage"), backend=backend)
+    tr, plant = flight.app.tracker, flight.plant
     tracker = plant.camera.tracker
     assert tracker is not None
     # Started by the app's MAV_CMD_CAMERA_TRACK_POINT at the image centre, where the car waits.
     assert tracker.history[0].what == "point" and tracker.history[0].t_s < 8.0
     assert ("WAIT_TARGET", "TRACK") in tr.transitions and tr.mode == Mode.TRACK
     assert tr.counters.detections > 200  # 15 Hz for most of 22 s, through the source filter
-    assert flight.report["in_view_fraction"] > 0.9  # type: ignore[attr-defined]
+    assert flight.report["in_view_fraction"] > 0.9
     # The safe stop: the hold mode, and the track the app started, stopped (not lost).
     assert [e.what for e in tracker.history] == ["point", "stopped"]
     assert not tr.camera_track.started
@@ -94,14 +105,14 @@ async def test_without_the_app_asking_a_ground_station_starts_the_tracker_and_th
         ack = await pilot.gcs.wait_for(lambda m: of("COMMAND_ACK", CAMERA)(m) and m.command == 2004)
         assert ack.result == mavlink.MAV_RESULT_ACCEPTED
 
-    flight, _ = await fly_with_pilot(config("off"), gcs_tracks_the_centre)
-    tr, plant = flight.app.tracker, flight.plant  # type: ignore[attr-defined]
+    flight = await fly_with_pilot(config("off"), gcs_tracks_the_centre)
+    tr, plant = flight.app.tracker, flight.plant
     assert tr.mode == Mode.TRACK and tr.counters.detections > 200
     assert [e.what for e in plant.camera.tracker.history] == ["point"]  # the app left it alone
 
 
 async def test_with_start_tracker_off_and_nobody_asking_the_camera_reports_nothing() -> None:
-    flight, _ = await fly_with_pilot(config("off"))
-    tr, plant = flight.app.tracker, flight.plant  # type: ignore[attr-defined]
+    flight = await fly_with_pilot(config("off"))
+    tr, plant = flight.app.tracker, flight.plant
     assert tr.engaged and tr.mode == Mode.WAIT_TARGET and tr.counters.detections == 0
     assert plant.detections_sent == 0 and plant.camera.tracker.history == []
