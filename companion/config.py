@@ -168,13 +168,19 @@ class TrackerConfig:
         3.0, "s", 0.0, 60.0, "follow the prediction this long without a detection, then SEARCH (or HOLD)"
     )
     search_s: float = number(
-        0.0,
+        20.0,
         "s",
         0.0,
         600.0,
-        "past `coast_s`: SEARCH this long (fly to where the car can be by now, the nose swept across"
-        " its reachable set), then HOLD; 0: no SEARCH, COAST goes straight to HOLD (the default: on"
-        " the suite SEARCH lost more cars than HOLD, docs/modes-and-failsafes.md)",
+        "past `coast_s`: SEARCH this long (fly to where the car was last seen and sweep the camera"
+        " round the set it can have reached), then HOLD; 0: no SEARCH, COAST goes straight to HOLD."
+        " With a fixed camera only if `search_fixed_camera` (docs/modes-and-failsafes.md, \"SEARCH"
+        ' measured")',
+    )
+    search_fixed_camera: bool = flag(
+        False,
+        "SEARCH with a camera fixed to the airframe too (the nose swept); off: such a camera HOLDs"
+        " after COAST, which kept more cars on the suite than sweeping the nose did",
     )
     search_climb_m: float = number(
         0.0,

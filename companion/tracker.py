@@ -73,6 +73,7 @@ class Tracker:
         self.camera_track = CameraTrack(cfg.camera)
         ap = self.modes.autopilot
         self.control = ControlStep(cfg, ap.name if ap is not None else None, self.counters, self.gimbal.moves)
+        self.modes.camera_moves = self.gimbal.moves
         self.limit_reading = LimitReading(cfg.tracker.read_limits)
         self.vehicle_limits = cfg.limits  # what the vehicle will do: the autopilot's, once read
         self.too_fast_said = False
@@ -231,7 +232,7 @@ class Tracker:
         self.cfg = cfg
         self.report.R = cfg.law.R
         self.intake.cfg = cfg
-        self.intake.gimbal_moves = self.gimbal.moves
+        self.intake.gimbal_moves = self.modes.camera_moves = self.gimbal.moves
         self.control.reconfigure(cfg, self.gimbal.moves, self.vehicle_limits)
 
     def on_detection(self, det: ev.ImageDetection | ev.GeoDetection | ev.FollowTarget) -> list[Action]:

@@ -241,21 +241,22 @@ def test_the_app_steps_at_50_hz_on_px4s_recorded_16_24_ms_state_stamps_with_no_w
 
 
 def test_a_lost_car_is_searched_for_where_it_can_be_then_held_and_said_so() -> None:
-    """COAST -> SEARCH past coast_s: the vehicle keeps flying after where the car can be (the
-    car was driving north at 5 m/s) with the nose on that set, and climbs by
-    search_climb_m; after search_s, HOLD, each step said in a Notice. The vehicle never moves
-    here (its state is fixed): the set's centre runs away from it, and the setpoints show it."""
-    tr = make(detection_timeout_s=0.3, coast_s=1.0, search_s=6.0, search_climb_m=5.0)
+    """COAST -> SEARCH past coast_s, a gimbal taken: the vehicle flies to where the car was last
+    seen (35 m north of it), the camera swept across the set the car can have reached since,
+    and climbs by search_climb_m; after search_s, HOLD, each step said in a Notice. The vehicle
+    never moves here (its state is fixed), and the setpoints show it."""
+    tr = make(detection_timeout_s=0.3, coast_s=1.0, search_s=6.0, search_climb_m=5.0, gimbal="track")
     fly(tr, 0.0, 3.0)
     acts = fly(tr, 3.0, 4.5, target_speed=None)
     assert tr.mode == Mode.SEARCH
-    searching = fly(tr, 4.5, 8.0, target_speed=None)
+    searching = fly(tr, 4.5, 9.5, target_speed=None)
     sps = [a for a in searching if isinstance(a, Setpoint)]
     assert tr.mode == Mode.SEARCH
-    assert min(a.vx for a in sps[-100:]) > 3.0  # after the car, not stopped
-    assert all(abs(a.yaw_rate) < 0.05 for a in sps)  # the set, dead ahead, fits the 80-deg frame: no sweep
+    assert min(a.vx for a in sps[-100:]) > 3.0  # toward where it was seen, not stopped
+    assert all(abs(a.yaw_rate) < 0.05 for a in sps[:50])  # the set, dead ahead, fits the 80-deg frame
+    assert max(abs(a.yaw_rate) for a in sps[-50:]) > 0.1  # grown past it (r 31 m at 36 m): swept
     assert all(a.vz < 0.0 for a in sps[:25])  # climbing toward altitude + search_climb_m
-    acts += searching + fly(tr, 8.0, 12.0, target_speed=None)
+    acts += searching + fly(tr, 9.5, 12.0, target_speed=None)
     assert tr.mode == Mode.HOLD
     assert tr.transitions[-3:] == [("TRACK", "COAST"), ("COAST", "SEARCH"), ("SEARCH", "HOLD")]
     said = [a.text for a in acts if isinstance(a, Notice)]
@@ -264,7 +265,7 @@ def test_a_lost_car_is_searched_for_where_it_can_be_then_held_and_said_so() -> N
 
 
 def test_a_car_seen_again_during_the_search_is_tracked() -> None:
-    tr = make(detection_timeout_s=0.3, coast_s=1.0, search_s=10.0)
+    tr = make(detection_timeout_s=0.3, coast_s=1.0, search_s=10.0, gimbal="track")
     fly(tr, 0.0, 3.0)
     fly(tr, 3.0, 5.0, target_speed=None)
     assert tr.mode == Mode.SEARCH

@@ -144,7 +144,7 @@ def test_without_search_the_tracker_goes_from_coast_to_hold() -> None:
     sc = evaluation.scenario_for(spec)
     on = evaluation.run_config(spec, sc).tracker
     off = evaluation.run_config(RunSpec(spec.scenario_path, "paper", 5.0, 0), sc).tracker
-    assert load_config(None).tracker.search_s == 0.0  # configs/default.toml's: off
+    assert load_config(None).tracker.search_s == 20.0  # configs/default.toml's: on
     assert on.search_s == evaluation.SEARCH_ON_S and off.search_s == 0.0
     assert dataclasses.replace(off, search_s=evaluation.SEARCH_ON_S) == on  # nothing else differs
     specs = evaluation.make_specs([SUITE / "tunnel-at-speed.toml"], ["paper"], 1, [5.0],

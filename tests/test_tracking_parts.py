@@ -78,8 +78,19 @@ def test_the_mode_machine_goes_track_coast_hold_as_the_estimate_ages() -> None:
     assert mm.transitions[-3:] == [("WAIT_TARGET", "TRACK"), ("TRACK", "COAST"), ("COAST", "HOLD")]
 
 
+def test_a_fixed_camera_holds_after_coast_unless_asked_to_search() -> None:
+    """SEARCH sweeps a taken gimbal; a camera fixed to the airframe HOLDs (it kept more cars on
+    the suite) unless search_fixed_camera."""
+    for asked, want in ((False, Mode.HOLD), (True, Mode.SEARCH)):
+        mm = ModeMachine(replace(CFG.tracker, search_s=5.0, search_fixed_camera=asked), "px4", engage=False)
+        mm.on_heartbeat(ev.Heartbeat(HOLD), 0.0, have_state=True)
+        mm.on_target(Mode.TRACK, estimate(1.0, 1.0), 1.0)
+        assert mm.target_mode(None, 10.0)[0] == want
+
+
 def test_the_mode_machine_searches_once_per_loss_when_search_s_is_set() -> None:
     mm = ModeMachine(replace(CFG.tracker, search_s=5.0), "px4", engage=False)
+    mm.camera_moves = True
     mm.on_heartbeat(ev.Heartbeat(HOLD), 0.0, have_state=True)
     seen = estimate(1.0, 1.0)
     mm.on_target(Mode.TRACK, seen, 1.0)

@@ -67,8 +67,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--search",
         choices=tuple(evaluation.SEARCHES),
         help="on: the tracker's SEARCH ([tracker] search_s, or 20 s where the configuration has it "
-        "off); off: search_s = 0, COAST straight to HOLD; both: every run with and without it, side "
-        "by side (default: as the configuration has it, off in configs/default.toml)",
+        "off; a fixed camera only with search_fixed_camera, as in the app); off: search_s = 0, COAST "
+        "straight to HOLD; both: every run with and without it, side by side (default: as the "
+        "configuration has it, on in configs/default.toml)",
     )
     p.add_argument(
         "--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)"

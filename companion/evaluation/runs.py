@@ -145,7 +145,8 @@ def run_config(spec: RunSpec, sc: Scenario) -> Config:
     which of the predictive law's solves its wall-clock guard stops (off on that clock; the
     per-step cost is bench_predictive's to show). On the models the tracker's clock is plant
     time anyway. Without search (spec.search false) the tracker's search_s is 0: COAST goes straight to HOLD;
-    with it, the configured search_s or, where that is 0, SEARCH_ON_S."""
+    with it, the configured search_s or, where that is 0, SEARCH_ON_S (a fixed camera searches
+    only with the configuration's tracker.search_fixed_camera, as in the app)."""
     cfg = load_config(spec.config or None)
     airframe = sc.vehicle.limits
     return replace(

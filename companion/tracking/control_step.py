@@ -3,7 +3,8 @@ setpoint. Pure: the mode comes from the mode machine, the state from the caller.
 
 Both sides are taken at the time the setpoint acts: the estimate is predicted there
 (tracker.prediction_lead_s), so the vehicle's position is led by its velocity too. In SEARCH
-the law flies against the car driven on (companion.control.search), and the nose sweeps.
+the law flies against where the car was last seen (companion.control.search), and the camera
+sweeps.
 """
 
 from __future__ import annotations
@@ -203,6 +204,6 @@ class ControlStep:
 
 
 def _search_goal(s: Search, t_s: float) -> search.SearchGoal:
-    """SEARCH: the car driven on from where it was last seen (companion.control.search)."""
+    """SEARCH: the set about where the car was last seen (companion.control.search)."""
     seen = s.seen
-    return search.search_goal(seen.target, seen.cov, t_s - seen.t_s, seen.heading_valid)
+    return search.search_goal(seen.target, seen.cov, t_s - seen.t_s)

@@ -64,6 +64,7 @@ class ModeMachine:
         self.last_seen: Estimate | None = None  # the last estimate while tracked: SEARCH starts there
         self.search_start_t_s: float | None = None  # vehicle time SEARCH began (None: not searching)
         self.search_done = False  # searched for search_s without finding the car: HOLD until seen
+        self.camera_moves = False  # a gimbal is taken: SEARCH sweeps it (a fixed camera only if asked)
         self.transitions: list[tuple[str, str]] = []
 
     def to(self, mode: Mode, why: str) -> list[Action]:
@@ -203,8 +204,10 @@ class ModeMachine:
         return Mode.TRACK, est
 
     def _lost_mode(self, t_s: float) -> Mode:
-        """Out of sight past the coast time: SEARCH for up to search_s (once per loss), then HOLD."""
-        if self.search_done or self.last_seen is None or self.tc.search_s <= 0.0:
+        """Out of sight past the coast time: SEARCH for up to search_s (once per loss, with a
+        camera that can be swept), then HOLD."""
+        searches = self.tc.search_s > 0.0 and (self.camera_moves or self.tc.search_fixed_camera)
+        if self.search_done or self.last_seen is None or not searches:
             return Mode.HOLD
         if self.search_start_t_s is not None and t_s - self.search_start_t_s > self.tc.search_s:
             return Mode.HOLD
