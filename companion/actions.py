@@ -107,6 +107,7 @@ class Record:
     yaw_rate: float
     engaged: bool
     course_known: bool = True  # False: the target's course not yet known (flown as stopped)
+    detections: int = 0  # detections taken by the estimator so far (the summary's in-view share)
 
     def target_text(self, aligned: bool = False) -> str:
         """The target for a person: d, e2 and v_t; `no target`; v_t while the course is not

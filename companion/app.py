@@ -408,6 +408,10 @@ class App:
                     await task
             log.info("%s", self.tracker.summary())
             counters = self.backend.counters() | self.tracker.counter_values()
+            sent = self.tracker.counters
+            self.telemetry.save_counters(
+                {"setpoints": sent.setpoints, "watchdog_setpoints": sent.watchdog_setpoints} | counters
+            )
             log.info(
                 "counters: %s", ", ".join(f"{k}={v}" for k, v in counters.items() if v and k not in IGNORED)
             )

@@ -20,15 +20,10 @@ from companion.tracker import Tracker, make_estimator
 BACKENDS = ("pymavlink", "mavsdk")
 
 
-def make_backend(
-    cfg: Config,
-    name: str,
-    connect: str,
-    detections: str | None,
-    log_dir: Path | None,
-    clock: Clock | None = None,
-) -> Backend:
-    parse_url(connect)  # a bad URL is a usage error before anything opens
+def check_links(cfg: Config, name: str, connect: str, detections: str | None) -> None:
+    """A bad URL, a detections peer without its link, a signing key on mavsdk: UsageError,
+    before anything opens (or a flight folder is made for a run that cannot start)."""
+    parse_url(connect)
     if detections is not None:
         if cfg.detections.peer and parse_url(detections).kind != "udpin":
             raise UsageError(
@@ -40,9 +35,20 @@ def make_backend(
             f"detections.peer = {cfg.detections.peer!r}: it pins the --detections link's sender, "
             "and there is no --detections link"
         )
+    if name == "mavsdk" and cfg.vehicle.signing_key is not None:
+        raise UsageError("vehicle.signing_key: the mavsdk backend does not sign; use --backend pymavlink")
+
+
+def make_backend(
+    cfg: Config,
+    name: str,
+    connect: str,
+    detections: str | None,
+    log_dir: Path | None,
+    clock: Clock | None = None,
+) -> Backend:
+    check_links(cfg, name, connect, detections)
     if name == "mavsdk":
-        if cfg.vehicle.signing_key is not None:
-            raise UsageError("vehicle.signing_key: the mavsdk backend does not sign; use --backend pymavlink")
         from companion.mavlink.mavsdk_backend import MavsdkBackend  # the C++ library loads lazily
 
         return MavsdkBackend(cfg, connect, detections, log_dir, clock)

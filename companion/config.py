@@ -240,9 +240,27 @@ class TelemetryConfig:
     )
     named_value_rate_hz: float = number(5.0, "Hz", 0.1, 50.0, "their rate (vehicle time)")
     summary_period_s: float = number(10.0, "s", 0.5, 3600.0, "a summary log line this often (vehicle time)")
+    flights_dir: str = text(
+        "flights",
+        "`companion run` records each flight (`mavlink.tlog`, `controller.csv`, `counters.json`) into"
+        " its own folder here, named by its start in UTC (`2026-12-21T17-47-49Z`); a relative path"
+        ' is from the working directory (Docker: `/home/companion`, mount a volume there). `""`:'
+        " no recording (as `--no-record`)",
+        "path",
+    )
+    keep_mb: float = number(
+        1000.0,
+        "MB",
+        0.0,
+        1.0e7,
+        "at start the oldest flight folders under `flights_dir` are deleted until the rest total at"
+        " most this (the run starting is not counted); only folders the app made (marked"
+        " `.companion-flight`) are touched. 0: no cap",
+    )
     log_dir: str = text(
         "",
-        'directory for the run\'s `mavlink.tlog` and `controller.csv`; `""`: none. `--log-dir` overrides it',
+        "one directory for the run's files instead of a dated folder (each run overwrites the last);"
+        ' `""`: the dated folder under `flights_dir`. `--log-dir` overrides both',
         "path",
     )
 

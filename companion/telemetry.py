@@ -1,16 +1,17 @@
 """Observability of a run: the controller CSV, the live status line, the setpoint rate.
 
 The .tlog of all MAVLink is written by the links (companion.mavlink.tlog); this module writes
-`controller.csv` (one row per control step: tracker.Record's fields) next to it, and on a
-terminal redraws one status line (mode, d, e2, target speed, setpoint rate) a few times a
-second; without a terminal (Docker, systemd, a pipe) the same line is logged every
-STATUS_LOG_PERIOD_S instead. Times are the app's clock's (companion.clocks): the wall clock on a
-real flight.
+`controller.csv` (one row per control step: tracker.Record's fields) next to it and the
+shutdown counters as `counters.json`, and on a terminal redraws one status line (mode, d, e2,
+target speed, setpoint rate) a few times a second; without a terminal (Docker, systemd, a
+pipe) the same line is logged every STATUS_LOG_PERIOD_S instead. Times are the app's clock's
+(companion.clocks): the wall clock on a real flight.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import logging
 import math
 import operator
@@ -24,6 +25,7 @@ from companion.actions import Record
 
 CSV_NAME = "controller.csv"
 TLOG_NAME = "mavlink.tlog"
+COUNTERS_NAME = "counters.json"  # written at shutdown
 STATUS_PERIOD_S = 0.25
 STATUS_LOG_PERIOD_S = 10.0  # without a terminal: the status line logged this often (wall s)
 
@@ -60,6 +62,7 @@ class Telemetry:
         self._last_status_s = -math.inf
         self._csv_file: TextIO | None = None
         self._csv: Any = None  # csv.writer has no public type
+        self._log_dir = log_dir
         if log_dir is not None:
             log_dir.mkdir(parents=True, exist_ok=True)
             self._csv_file = (log_dir / CSV_NAME).open("w", newline="", encoding="utf-8")
@@ -76,6 +79,12 @@ class Telemetry:
         elif self.log_status and now_s - self._last_status_s >= STATUS_LOG_PERIOD_S:
             self._last_status_s = now_s
             log.info("status: %s", status_line(rec, self.rate.hz(now_s)))
+
+    def save_counters(self, counters: dict[str, int]) -> None:
+        """The shutdown counters as COUNTERS_NAME, for `companion plot`'s summary."""
+        if self._log_dir is not None:
+            text = json.dumps(counters, indent=1, sort_keys=True) + "\n"
+            (self._log_dir / COUNTERS_NAME).write_text(text, encoding="utf-8")
 
     def clear_line(self) -> None:
         """Before a log line on a terminal: leave the status line."""
@@ -97,12 +106,16 @@ def status_line(rec: Record, rate_hz: float) -> str:
 
 
 def read_csv(path: Path) -> dict[str, list[float | str]]:
-    """controller.csv back as columns: floats, except mode (str)."""
+    """controller.csv back as columns: floats, except mode (str). A column an older version did
+    not write (detections) is absent."""
     with path.open(newline="", encoding="utf-8") as f:
-        rows = list(csv.DictReader(f))
-    out: dict[str, list[float | str]] = {c: [] for c in CSV_COLUMNS}
+        reader = csv.DictReader(f)
+        rows = list(reader)
+        header = reader.fieldnames or ()
+    columns = [c for c in CSV_COLUMNS if c in header]
+    out: dict[str, list[float | str]] = {c: [] for c in columns}
     for row in rows:
-        for c in CSV_COLUMNS:
+        for c in columns:
             v = row[c]
             if c == "mode":
                 out[c].append(v)

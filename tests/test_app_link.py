@@ -194,7 +194,7 @@ def test_a_link_that_cannot_open_is_one_line_and_exit_1(
     cfg = tmp_path / "tcp.toml"
     cfg.write_text("[vehicle]\nconnect_timeout_s = 1\n", encoding="utf-8")
     for url in (f"tcp://127.0.0.1:{closed}", f"serial://{tmp_path}/no-such-tty:57600"):
-        assert cli.main(["run", "--connect", url, "--config", str(cfg)]) == 1
+        assert cli.main(["run", "--connect", url, "--config", str(cfg), "--no-record"]) == 1
         err = capsys.readouterr().err
         errors = [line for line in err.splitlines() if "error:" in line]
         assert len(errors) == 1 and "cannot open" in errors[0] and "Traceback" not in err, err

@@ -117,7 +117,7 @@ async def test_sigterm_switches_to_hold_and_exits_0(autopilot: str) -> None:
     await plant.start()
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "companion.commands.cli", "run", "--connect", f"udpin://127.0.0.1:{port}",
-        "--engage", "--config", str(PAPER_CONFIG),
+        "--engage", "--config", str(PAPER_CONFIG), "--no-record",
         stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE,
     )  # fmt: skip
     assert proc.stderr is not None

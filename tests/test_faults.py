@@ -264,7 +264,7 @@ async def test_autopilot_refusing_offboard_gets_bounded_retries_and_a_clear_mess
 
 
 def test_a_missing_serial_device_is_one_line_and_exit_1(capsys: pytest.CaptureFixture[str]) -> None:
-    rc = cli.main(["run", "--connect", "serial:///dev/companion-no-such-tty:57600"])
+    rc = cli.main(["run", "--connect", "serial:///dev/companion-no-such-tty:57600", "--no-record"])
     err = capsys.readouterr().err
     assert rc == 1
     assert err.count("\n") == 1 and "/dev/companion-no-such-tty" in err and "cannot open" in err
@@ -275,7 +275,7 @@ async def test_a_serial_device_unplugged_mid_flight_ends_the_app_with_one_line_a
     dev = os.ttyname(slave)
     proc = await asyncio.create_subprocess_exec(
         sys.executable, "-m", "companion.commands.cli", "run", "--connect", f"serial://{dev}:57600",
-        stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE,
+        "--no-record", stdout=asyncio.subprocess.DEVNULL, stderr=asyncio.subprocess.PIPE,
     )  # fmt: skip
     assert proc.stderr is not None
     codec = autopilot_codec()

@@ -24,7 +24,9 @@ BIN = Path(sys.executable).parent
 
 async def test_mavlink1_is_said_once_and_silence_gets_a_hint_naming_it() -> None:
     port = free_udp_port()
-    app = await Proc.start(str(BIN / "companion"), "run", "--connect", f"udpin://127.0.0.1:{port}")
+    app = await Proc.start(
+        str(BIN / "companion"), "run", "--connect", f"udpin://127.0.0.1:{port}", "--no-record"
+    )
     mav = mavlink1.MAVLink(None, srcSystem=1, srcComponent=1)  # a pymavlink script without MAVLINK20=1
     hb = mav.heartbeat_encode(mavlink1.MAV_TYPE_QUADROTOR, 12, 0, 0, 4).pack(mav)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -87,6 +87,7 @@ async def test_ctrl_c_during_arm_and_takeoff_says_the_bring_up_was_cut_short() -
         "--arm",
         "--takeoff",
         "10",
+        "--no-record",
     )
     try:
         await app.wait_line("bring-up: waiting until px4 can arm")

@@ -24,7 +24,7 @@ def free_tcp_port() -> int:
 
 
 def app_argv(port: int, *extra: str) -> list[str]:
-    return [str(BIN / "companion"), "run", "--connect", f"tcp://127.0.0.1:{port}", *extra]
+    return [str(BIN / "companion"), "run", "--connect", f"tcp://127.0.0.1:{port}", "--no-record", *extra]
 
 
 def plant_argv(port: int, trace: Path) -> list[str]:

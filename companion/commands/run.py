@@ -7,11 +7,13 @@ import asyncio
 import logging
 import math
 from dataclasses import replace
+from datetime import UTC, datetime
 from pathlib import Path
 
+from companion import recordings
 from companion.app import Bringup
-from companion.assembly import BACKENDS, make_app
-from companion.config import Config, load_config
+from companion.assembly import BACKENDS, check_links, make_app
+from companion.config import Config, TelemetryConfig, load_config
 from companion.errors import UsageError
 
 log = logging.getLogger("companion")
@@ -33,6 +35,36 @@ def config_from_args(args: argparse.Namespace) -> Config:
     return cfg
 
 
+def recording_dir(
+    tm: TelemetryConfig, log_dir: str | None, no_record: bool, now_utc: datetime
+) -> Path | None:
+    """Where this run records, said in the log: `--log-dir` or `telemetry.log_dir` exactly, else
+    a new dated folder under `telemetry.flights_dir` after the oldest are pruned to the cap; None
+    for no recording. A default root that cannot be written is a warning, not a grounded vehicle."""
+    if no_record:
+        log.info("recording: off (--no-record)")
+        return None
+    if log_dir or tm.log_dir:
+        path = Path(log_dir or tm.log_dir)
+        log.info("recording: into %s (overwriting what a run left there)", path)
+        return path
+    if not tm.flights_dir:
+        log.info('recording: off (telemetry.flights_dir = "")')
+        return None
+    root = Path(tm.flights_dir)
+    try:
+        for f in recordings.prune(root, tm.keep_mb):
+            log.info("recording: deleted %s (%.1f MB) to keep %s under %g MB",
+                     f.path, f.size_bytes / recordings.MB, root, tm.keep_mb)  # fmt: skip
+        path = recordings.new_flight(root, now_utc)
+    except OSError as exc:
+        log.warning("recording: off, %s cannot be written (%s); set telemetry.flights_dir or --log-dir",
+                    root, exc)  # fmt: skip
+        return None
+    log.info("recording: into %s", path)
+    return path
+
+
 def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     if args.takeoff is not None and not args.arm:
@@ -41,12 +73,9 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--takeoff {args.takeoff}: expected a height in [1, 500] m")
     if args.arm and args.takeoff is None:
         raise UsageError("--arm needs --takeoff ALT")
-    log_dir = (
-        Path(args.log_dir)
-        if args.log_dir
-        else (Path(cfg.telemetry.log_dir) if cfg.telemetry.log_dir else None)
-    )
+    check_links(cfg, args.backend, cfg.vehicle.connect, args.detections)
     setup_logging(args.verbose)
+    log_dir = recording_dir(cfg.telemetry, args.log_dir, args.no_record, datetime.now(UTC))
     bringup = Bringup(args.takeoff) if args.arm else None
     # Its own process: the app may tune the collector for the stream (App.freeze_gc).
     app = make_app(cfg, args.backend, args.detections, args.engage, log_dir, bringup, freeze_gc=True)
@@ -75,6 +104,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-ar
     p.add_argument("--engage", action="store_true", help="switch to OFFBOARD/GUIDED when tracking")
     p.add_argument("--arm", action="store_true", help="SITL: arm (with --takeoff)")
     p.add_argument("--takeoff", type=float, metavar="ALT", help="SITL: take off to ALT m, then track")
-    p.add_argument("--log-dir", metavar="DIR", help="write mavlink.tlog and controller.csv here")
+    record = p.add_mutually_exclusive_group()
+    record.add_argument(
+        "--log-dir",
+        metavar="DIR",
+        help="record into DIR exactly (not a dated folder in telemetry.flights_dir)",
+    )
+    record.add_argument("--no-record", action="store_true", help="write no tlog or controller.csv")
     add_common(p)
     p.set_defaults(func=run)

@@ -42,7 +42,9 @@ def geometry(own: OwnMotion, target: TargetState | None, R: float) -> Geometry:
     return Geometry(d, R - d, e2, e3, law.gamma_load(target.speed, e3, d))
 
 
-def record(t_s: float, mode: str, pose: VehiclePose, step: Step, geo: Geometry, engaged: bool) -> Record:
+def record(
+    t_s: float, mode: str, pose: VehiclePose, step: Step, geo: Geometry, engaged: bool, detections: int
+) -> Record:
     """The controller record of one step (telemetry.CSV_COLUMNS)."""
     target, sp = step.target, step.setpoint
     nan = math.nan
@@ -69,6 +71,7 @@ def record(t_s: float, mode: str, pose: VehiclePose, step: Step, geo: Geometry, 
         yaw_rate=sp.yaw_rate,
         engaged=engaged,
         course_known=step.course_known,
+        detections=detections,
     )
 
 
@@ -90,7 +93,7 @@ class StepReport:
         """The step's record, then what is due of the named values (with the fall-back count
         when the law has one) and the summary."""
         geo = geometry(step.own, step.target, self.R)
-        self.last_record = record(t_s, mode, pose, step, geo, engaged)
+        self.last_record = record(t_s, mode, pose, step, geo, engaged, self.counters.detections)
         out: list[Action] = [self.last_record]
         named_due = t_s - self.last_named_t_s >= 1.0 / self.tm.named_value_rate_hz - 1e-3
         if step.target is not None and self.tm.named_value_float and named_due:
