@@ -45,20 +45,22 @@ async def test_a_run_against_the_plant_leaves_a_dated_flight_that_plot_summarise
         str(BIN / "companion"), "run", "--connect", f"udpin://127.0.0.1:{app_port}", "--engage",
         "--config", str(cfg),
     )  # fmt: skip
-    plant = await Proc.start(
-        str(BIN / "sim-bridge"), "--scenario", "sudden-turn", "--airborne", "--listen", "udp:127.0.0.1:0",
-        "--out", f"127.0.0.1:{app_port}", "--duration", "8",
-    )  # fmt: skip
+    procs = [app]
     try:
-        await app.wait_line("recording: into ")
+        await app.wait_line("waiting for the autopilot")  # listening: the plant's first second is heard
+        plant = await Proc.start(
+            str(BIN / "sim-bridge"), "--scenario", "sudden-turn", "--airborne", "--listen",
+            "udp:127.0.0.1:0", "--out", f"127.0.0.1:{app_port}", "--duration", "10",
+        )  # fmt: skip
+        procs.append(plant)
         await app.wait_line("engaged: vehicle in OFFBOARD")
         rc, _, plant_err = await plant.finish(60.0)
         assert rc == 0, plant_err
         app.proc.send_signal(signal.SIGINT)
         rc, _, err = await app.finish(30.0)
     finally:
-        await app.kill()
-        await plant.kill()
+        for p in procs:
+            await p.kill()
     assert rc == 0, err
     (flight,) = root.iterdir()
     assert FLIGHT_NAME.fullmatch(flight.name), flight
@@ -86,7 +88,7 @@ async def test_a_run_against_the_plant_leaves_a_dated_flight_that_plot_summarise
     e2 = np.abs(np.array(c["e2"], dtype=float))
     assert summary_value(summary, "max abs(e2)") == f"{math.degrees(np.nanmax(e2)):.1f} deg"
     assert summary_value(summary, "setpoints sent") == str(counters["setpoints"])
-    # Engaged for most of the 8 s, the car in view throughout: shares the CSV bears out.
+    # Engaged for most of the 10 s, the car in view throughout: shares the CSV bears out.
     engaged = float(summary_value(summary, "engaged").removesuffix(" %"))
     rows_engaged = 100.0 * float(np.mean(np.array(c["engaged"]) > 0.5))
     assert engaged > 50.0 and abs(engaged - rows_engaged) < 2.0, (engaged, rows_engaged)
