@@ -142,6 +142,17 @@ class DetectionsConfig:
         " (docs/estimator.md, confirmation). A real jump of D m is believed D / max_target_speed_m_s"
         " s later",
     )
+    ground_height_m: float = number(
+        0.0,
+        "m",
+        -1000.0,
+        1000.0,
+        "an image detection (`CAMERA_TRACKING_IMAGE_STATUS`) is placed where its ray meets flat"
+        " ground this high above home (negative: below). While the autopilot sends `TERRAIN_REPORT`"
+        " (ArduPilot with terrain data) the ground is the terrain under the vehicle instead, its"
+        " `current_height` below the vehicle; this value again once none has come for"
+        " 5 s (docs/estimator.md, ground)",
+    )
 
 
 @dataclass(frozen=True, slots=True)

@@ -63,6 +63,14 @@ class HomePosition:
 
 
 @dataclass(frozen=True, slots=True)
+class TerrainHeight:
+    """TERRAIN_REPORT.current_height: the vehicle's height above the terrain (ArduPilot's
+    terrain database), finite and positive."""
+
+    height_m: float
+
+
+@dataclass(frozen=True, slots=True)
 class GimbalAttitude:
     t_s: float
     q: tuple[float, float, float, float]  # w, x, y, z
@@ -206,6 +214,7 @@ Event = (
     | LocalPosition
     | Attitude
     | HomePosition
+    | TerrainHeight
     | GimbalAttitude
     | GimbalManager
     | ParamValue

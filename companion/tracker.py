@@ -126,6 +126,8 @@ class Tracker:
                 return self.on_heartbeat(e, now_s)
             case ev.HomePosition():
                 return self.on_home(e)
+            case ev.TerrainHeight():
+                return self.on_terrain(e)
             case ev.GimbalAttitude():
                 return self.on_gimbal(e)
             case ev.GimbalManager():
@@ -164,6 +166,13 @@ class Tracker:
         first = self.intake.home is None
         self.intake.set_home(h)
         return [Notice(f"home {h.lat_deg:.7f} {h.lon_deg:.7f} {h.alt_m:.1f} m")] if first else []
+
+    def on_terrain(self, t: ev.TerrainHeight) -> list[Action]:
+        first = self.intake.terrain is None
+        if not self.intake.set_terrain(t) or not first:
+            return []
+        return [Notice(f"image detections: on the terrain TERRAIN_REPORT gives ({t.height_m:.1f} m below"
+                       " the vehicle), not detections.ground_height_m")]  # fmt: skip
 
     def on_gimbal(self, g: ev.GimbalAttitude) -> list[Action]:
         self.intake.gimbal = g

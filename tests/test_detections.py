@@ -57,6 +57,35 @@ def test_fixed_mount_ray_meets_the_ground_where_the_plant_projected_the_target(
     assert m.t_s == 3.0 and m.vel is None
 
 
+def test_a_car_on_ground_above_home_is_placed_there_only_with_that_ground_height() -> None:
+    # The plant's camera sees a car on ground 3 m above home from 10 m above home, 45 deg down.
+    v = VehicleState(north=0.0, east=0.0, down=-10.0)
+    px = project(SIM_CAM, v, GimbalPose(0.0, math.radians(45.0)), 5.0, 1.0, -3.0)
+    assert px is not None
+    r = det.camera_to_ned_fixed(_pose(v), CAM)
+    on_ground = det.image_point_to_measurement(1.0, px[0], px[1], r, _pose(v), CAM, ground_down_m=-3.0)
+    at_home = det.image_point_to_measurement(1.0, px[0], px[1], r, _pose(v), CAM, ground_down_m=0.0)
+    assert on_ground is not None and at_home is not None
+    assert (on_ground.north, on_ground.east) == (pytest.approx(5.0, abs=1e-6), pytest.approx(1.0, abs=1e-6))
+    # Flat ground at home height puts it along the same ray, 10/7 as far: the error the key removes.
+    assert (at_home.north, at_home.east) == (pytest.approx(50.0 / 7.0), pytest.approx(10.0 / 7.0))
+    # Ground at or above the vehicle: no intersection.
+    assert det.image_point_to_measurement(1.0, px[0], px[1], r, _pose(v), CAM, ground_down_m=-10.0) is None
+
+
+def terrain_report(spacing: int, current_height: float) -> object:
+    return mavlink2.MAVLink_terrain_report_message(473977420, 85455940, spacing, 500.0, current_height, 0, 10)
+
+
+def test_terrain_report_is_decoded_and_bad_or_unknown_heights_are_counted_and_dropped() -> None:
+    d = Decoder()
+    assert d.decode(terrain_report(100, 12.5)) == ev.TerrainHeight(12.5)
+    for bad in (math.nan, math.inf, -1.0, 0.0, 1e9):
+        assert d.decode(terrain_report(100, bad)) is None
+    assert d.decode(terrain_report(0, 0.0)) is None  # ArduPilot without terrain data
+    assert d.counters == {"invalid_terrain_report": 5, "terrain_unknown": 1}
+
+
 def test_gimbal_quaternion_in_earth_frame_gives_the_same_point() -> None:
     v = VehicleState(north=0.0, east=0.0, down=-12.0, roll=0.05, pitch=-0.1, yaw=0.7)
     pose = GimbalPose(0.3, math.radians(50))

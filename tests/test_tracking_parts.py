@@ -28,7 +28,7 @@ from companion.tracker import TOO_FAST_FOR_S, Tracker, make_estimator
 from companion.tracking.control_step import ControlStep, Step
 from companion.tracking.counters import TrackerCounters
 from companion.tracking.gimbal import GIMBAL_ASK_PERIOD_S, GIMBAL_DISCOVERY_S, GIMBAL_PERIOD_S, GimbalPointer
-from companion.tracking.intake import DetectionIntake
+from companion.tracking.intake import TERRAIN_MAX_AGE_S, DetectionIntake
 from companion.tracking.limit_reading import PARAM_READ_S, LimitReading
 from companion.tracking.modes import Mode, ModeMachine
 from companion.tracking.report import StepReport
@@ -319,6 +319,20 @@ def test_the_intake_drops_what_it_cannot_place_and_passes_a_placed_fix_to_the_es
     intake.add_pose(1.0, POSE)
     intake.on_detection(fix, 1.0)
     assert counters.detections == 1 and est.track_time_s is not None
+
+
+def test_image_rays_meet_the_terrain_while_it_is_reported_else_the_configured_ground() -> None:
+    cfg = replace(CFG, detections=replace(CFG.detections, ground_height_m=2.0))
+    intake = DetectionIntake(cfg, TargetEstimator(EstimatorParams()), TrackerCounters())
+    assert intake.ground_down_m(1.0) == -2.0  # no home yet: home at the local origin
+    intake.set_home(ev.HomePosition(47.397742, 8.545594, 488.0, 0.0, 0.0, 1.0))
+    assert intake.ground_down_m(1.0) == -1.0  # 2 m above a home 1 m below the origin
+    assert not intake.set_terrain(ev.TerrainHeight(7.0))  # no pose to place it by
+    intake.add_pose(1.0, replace(POSE, down_m=-10.0))
+    assert intake.set_terrain(ev.TerrainHeight(7.0))
+    assert intake.ground_down_m(1.0) == -3.0  # 7 m below the vehicle at 10 m
+    assert intake.ground_down_m(1.0 + TERRAIN_MAX_AGE_S) == -3.0
+    assert intake.ground_down_m(1.1 + TERRAIN_MAX_AGE_S) == -1.0  # reports stopped: the config again
 
 
 def test_a_target_faster_than_the_vehicle_for_two_seconds_is_said_infeasible_once() -> None:

@@ -4,9 +4,12 @@ Three sources, one output (companion.estimation.Measurement, NED metres, vehicle
 
 - CAMERA_TRACKING_IMAGE_STATUS: the tracked point's pixel ray, rotated into NED by the
   gimbal attitude (GIMBAL_DEVICE_ATTITUDE_STATUS) or by the fixed mounting and the vehicle
-  attitude, intersected with flat ground at home height. Its covariance comes from the pixel
-  noise and the pointing error, pushed through the ray-ground intersection (a numerical
-  Jacobian: the intersection is three lines of algebra, its derivative is not worth writing).
+  attitude, intersected with flat ground at a given height (ground_down_m: the intake's, from
+  the configured height above home or the autopilot's TERRAIN_REPORT; a slope or a car on a
+  bridge is not modelled, and a ground a metres off moves the point a/height of its range
+  along the ray). Its covariance comes from the pixel noise and the pointing error, pushed
+  through the ray-ground intersection (a numerical Jacobian: the intersection is three lines
+  of algebra, its derivative is not worth writing).
 - CAMERA_TRACKING_GEO_STATUS and FOLLOW_TARGET: geodetic to NED with pymap3d around home.
 
 Camera frame: x along the optical axis, y to the image's right, z to its bottom (FRD-like,

@@ -40,6 +40,7 @@ VEHICLE_TYPES = frozenset(
         "LOCAL_POSITION_NED",
         "ATTITUDE",
         "HOME_POSITION",
+        "TERRAIN_REPORT",
         "SYS_STATUS",
         "EKF_STATUS_REPORT",
         "GPS_RAW_INT",
@@ -82,8 +83,9 @@ class SourceFilter:
         return sysid == self.sysid and compid in allowed
 
 
-# A camera that reports no active track: not an error, nothing to measure.
-_NOT_TRACKING = ev.StatusText(0, "not tracking")
+# A camera that reports no active track (or a terrain report without data): not an error,
+# nothing to use.
+_NOTHING_TO_USE = ev.StatusText(0, "not tracking")
 
 
 def _finite(*values: float) -> bool:
@@ -148,7 +150,7 @@ class Decoder:
         out = handler(msg)
         if out is None:
             self._drop(f"invalid_{t.lower()}")
-        return out if out is not _NOT_TRACKING else None
+        return out if out is not _NOTHING_TO_USE else None
 
     def _heartbeat(self, m: Any) -> ev.Event | None:
         if self.flavour is None:
@@ -204,6 +206,16 @@ class Decoder:
             return None
         return ev.HomePosition(lat, lon, m.altitude * 1e-3, m.x, m.y, m.z)
 
+    def _terrain_report(self, m: Any) -> ev.Event | None:
+        """ArduPilot sends spacing 0 and current_height 0 while it has no terrain data: not an
+        error, nothing to use. Otherwise the height must be finite and above the terrain."""
+        if m.spacing == 0 and m.current_height == 0.0:
+            self._drop("terrain_unknown")
+            return _NOTHING_TO_USE
+        if not (math.isfinite(m.current_height) and 0.0 < m.current_height <= MAX_LOCAL_M):
+            return None
+        return ev.TerrainHeight(float(m.current_height))
+
     def _gimbal_device_attitude_status(self, m: Any) -> ev.Event | None:
         q = tuple(float(x) for x in m.q)
         if not _finite(*q) or not 0.5 <= sum(x * x for x in q) <= 1.5:  # a unit quaternion, roughly
@@ -215,7 +227,7 @@ class Decoder:
     def _camera_tracking_image_status(self, m: Any) -> ev.Event | None:
         if m.tracking_status != CAMERA_TRACKING_STATUS_ACTIVE:
             self._drop("image_not_tracking")
-            return _NOT_TRACKING
+            return _NOTHING_TO_USE
         if not _finite(m.point_x, m.point_y) or not (0.0 <= m.point_x <= 1.0 and 0.0 <= m.point_y <= 1.0):
             return None
         return ev.ImageDetection(m.point_x, m.point_y)
@@ -223,7 +235,7 @@ class Decoder:
     def _camera_tracking_geo_status(self, m: Any) -> ev.Event | None:
         if m.tracking_status != CAMERA_TRACKING_STATUS_ACTIVE:
             self._drop("geo_not_tracking")
-            return _NOT_TRACKING
+            return _NOTHING_TO_USE
         if not (abs(m.lat) <= 900_000_000 and abs(m.lon) <= 1_800_000_000):
             return None
         vel = (m.vel_n, m.vel_e, m.vel_d)

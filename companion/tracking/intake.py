@@ -1,10 +1,11 @@
 """Detections into the estimator: dated, placed against the vehicle as it was, checked. Pure.
 
-An image point needs the camera's attitude and the vehicle's pose at the frame's capture
-time; a geodetic fix needs home. Each detection becomes a Measurement
-(companion.estimation.detections), is checked for range and speed
-(companion.estimation.plausibility), and what passes goes to the estimator; each drop is
-counted by its reason.
+An image point needs the camera's attitude, the vehicle's pose at the frame's capture time
+and the ground's height (flat ground: detections.ground_height_m above home, or the terrain
+under the vehicle while TERRAIN_REPORT says where it is); a geodetic fix needs home. Each
+detection becomes a Measurement (companion.estimation.detections), is checked for range and
+speed (companion.estimation.plausibility), and what passes goes to the estimator; each drop
+is counted by its reason.
 """
 
 from __future__ import annotations
@@ -24,6 +25,9 @@ from companion.values import Measurement, VehiclePose
 POSE_HISTORY_S = 2.0  # vehicle poses kept to look up the pose at a detection's capture time
 GIMBAL_TIME_MAX_AGE_S = 0.5  # a gimbal attitude older than this does not date a detection
 GIMBAL_TIME_AHEAD_S = 0.1  # a frame may be stamped a step before the state that follows it
+# ArduPilot streams TERRAIN_REPORT in its EXTRA3 group (SRn_EXTRA3, a few Hz): a report this
+# old means the stream stopped, and it is no longer the ground under a vehicle that moved on.
+TERRAIN_MAX_AGE_S = 5.0
 
 Detection = ev.ImageDetection | ev.GeoDetection | ev.FollowTarget
 
@@ -32,6 +36,12 @@ Detection = ev.ImageDetection | ev.GeoDetection | ev.FollowTarget
 class _Pose:
     t_s: float
     pose: VehiclePose
+
+
+@dataclass(frozen=True, slots=True)
+class _Terrain:
+    t_s: float  # vehicle time of the pose it was placed by
+    down_m: float  # the ground under the vehicle, local NED
 
 
 def _time_of(p: _Pose) -> float:
@@ -52,9 +62,27 @@ class DetectionIntake:
         self.home: ev.HomePosition | None = None
         self.geo_home: detections.Home | None = None  # the same home, as geo detections take it
         self.beacon_clock = detections.SenderClock()  # FOLLOW_TARGET's sender's clock, to the vehicle's
+        self.terrain: _Terrain | None = None
 
     def home_down_m(self) -> float:
         return self.home.down_m if self.home is not None else 0.0
+
+    def set_terrain(self, t: ev.TerrainHeight) -> bool:
+        """The ground under the vehicle from TERRAIN_REPORT, placed in the local frame by the
+        latest pose (the report has no time); False without a pose to place it by."""
+        if not self.poses:
+            return False
+        latest = self.poses[-1]
+        self.terrain = _Terrain(latest.t_s, latest.pose.down_m + t.height_m)
+        return True
+
+    def ground_down_m(self, t_s: float) -> float:
+        """Where image rays meet the ground (NED down, m) at vehicle time t_s: the terrain from
+        a TERRAIN_REPORT at most TERRAIN_MAX_AGE_S old, else detections.ground_height_m above home."""
+        terrain = self.terrain
+        if terrain is not None and abs(t_s - terrain.t_s) <= TERRAIN_MAX_AGE_S:
+            return terrain.down_m
+        return self.home_down_m() - self.cfg.detections.ground_height_m
 
     def set_home(self, h: ev.HomePosition) -> None:
         self.home = h
@@ -107,7 +135,7 @@ class DetectionIntake:
         # for it (a storm of copies would cost one each).
         track_s = self.est.track_time_s
         track = self.est.estimate(m.t_s) if track_s is not None and m.t_s > track_s else None
-        max_range_m = self._max_range_m(pose, image=isinstance(det, ev.ImageDetection))
+        max_range_m = self._max_range_m(pose, m.t_s, image=isinstance(det, ev.ImageDetection))
         max_speed = self.cfg.detections.max_target_speed_m_s
         why = plausibility.implausible(m, (pose.north_m, pose.east_m), max_range_m, track, max_speed)
         if why == plausibility.OUT_OF_RANGE:
@@ -134,7 +162,7 @@ class DetectionIntake:
             else:
                 r = detections.camera_to_ned_fixed(pose, cam)
             m = detections.image_point_to_measurement(
-                t_s, det.point_x, det.point_y, r, pose, cam, self.home_down_m()
+                t_s, det.point_x, det.point_y, r, pose, cam, self.ground_down_m(t_s)
             )
             return m, pose
         home = self.geo_home
@@ -152,7 +180,7 @@ class DetectionIntake:
         )
         return m, None
 
-    def _max_range_m(self, pose: VehiclePose, image: bool) -> float:
+    def _max_range_m(self, pose: VehiclePose, t_s: float, image: bool) -> float:
         """detections.max_range_m, or for an image detection from the camera model at the height
         flown (at least the configured altitude; a gimbal that moves, ours or one that reports
         its attitude, can look up to plausibility.MIN_DEPRESSION_DEG below the horizon). A geo
@@ -163,6 +191,6 @@ class DetectionIntake:
             return cfg.detections.max_range_m
         if not image:
             return math.inf
-        height_m = max(cfg.vehicle.altitude_m, self.home_down_m() - pose.down_m)
+        height_m = max(cfg.vehicle.altitude_m, self.ground_down_m(t_s) - pose.down_m)
         moves = self.gimbal_moves or self.gimbal is not None
         return plausibility.default_max_range_m(cfg.camera, height_m, moves, cfg.limits.max_accel_m_s2)
