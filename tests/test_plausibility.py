@@ -92,10 +92,10 @@ def test_the_tracker_counts_implausible_detections_and_the_estimator_never_sees_
     assert tr.counter_values()["detections_too_fast"] == 2
     pose = tr.intake.poses[-1].pose
     # The camera's range (114 m at 10 m) is an image detection's only; a configured range is every source's.
-    assert tr.intake._max_range_m(pose, image=True) == pytest.approx(114.3, abs=0.1)
-    assert tr.intake._max_range_m(pose, image=False) == math.inf
+    assert tr.intake._max_range_m(pose, 0.8, image=True) == pytest.approx(114.3, abs=0.1)
+    assert tr.intake._max_range_m(pose, 0.8, image=False) == math.inf
     fixed = Tracker(replace(cfg, detections=replace(cfg.detections, max_range_m=300.0)), tr.est)
-    assert fixed.intake._max_range_m(pose, image=False) == 300.0
+    assert fixed.intake._max_range_m(pose, 0.8, image=False) == 300.0
 
 
 def test_a_geo_fix_far_beyond_the_cameras_range_is_taken() -> None:
