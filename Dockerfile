@@ -35,7 +35,7 @@ ENV PATH=/opt/venv/bin:$PATH \
     MPLBACKEND=Agg
 # Numeric, so that hosts and Kubernetes' runAsNonRoot can check it is not root.
 USER 10001:10001
-# Output files (figures, reports, logs) land here; mount a volume to keep them.
+# Output files (each run's flights/, the demo's out/) land here; mount a volume to keep them.
 WORKDIR /home/companion
 # PX4 SITL's offboard link sends to 14540.
 EXPOSE 14540/udp
