@@ -142,6 +142,17 @@ class DetectionsConfig:
         " (docs/estimator.md, confirmation). A real jump of D m is believed D / max_target_speed_m_s"
         " s later",
     )
+    ground_height_m: float = number(
+        0.0,
+        "m",
+        -1000.0,
+        1000.0,
+        "an image detection (`CAMERA_TRACKING_IMAGE_STATUS`) is placed where its ray meets flat"
+        " ground this high above home (negative: below). While the autopilot sends `TERRAIN_REPORT`"
+        " (ArduPilot with terrain data) the ground is the terrain under the vehicle instead, its"
+        " `current_height` below the vehicle; this value again once none has come for"
+        " 5 s (docs/estimator.md, ground)",
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -246,9 +257,27 @@ class TelemetryConfig:
     )
     named_value_rate_hz: float = number(5.0, "Hz", 0.1, 50.0, "their rate (vehicle time)")
     summary_period_s: float = number(10.0, "s", 0.5, 3600.0, "a summary log line this often (vehicle time)")
+    flights_dir: str = text(
+        "flights",
+        "`companion run` records each flight (`mavlink.tlog`, `controller.csv`, `counters.json`) into"
+        " its own folder here, named by its start in UTC (`2026-12-21T17-47-49Z`); a relative path"
+        ' is from the working directory (Docker: `/home/companion`, mount a volume there). `""`:'
+        " no recording (as `--no-record`)",
+        "path",
+    )
+    keep_mb: float = number(
+        1000.0,
+        "MB",
+        0.0,
+        1.0e7,
+        "at start the oldest flight folders under `flights_dir` are deleted until the rest total at"
+        " most this (the run starting is not counted); only folders the app made (marked"
+        " `.companion-flight`) are touched. 0: no cap",
+    )
     log_dir: str = text(
         "",
-        'directory for the run\'s `mavlink.tlog` and `controller.csv`; `""`: none. `--log-dir` overrides it',
+        "one directory for the run's files instead of a dated folder (each run overwrites the last);"
+        ' `""`: the dated folder under `flights_dir`. `--log-dir` overrides both',
         "path",
     )
 
