@@ -3,8 +3,11 @@ thread CPU time of the app's and the plant's parts summed per 50 Hz step (issue 
 
 Each part is timed inclusively (a part inside another is counted in both), with
 ``time.thread_time_ns`` (CPU time: a loaded machine's waiting is not in it), by wrapping the
-function in this process only; nothing in the app or the plant knows. ``--cprofile FILE`` also
-writes a cProfile of the whole flight (CPU clock) for pstats.
+function in this process only; nothing in the app or the plant knows. The wall time is split
+too, by who ran each event-loop callback: the plant (its task and its socket's reads), the app
+(every other callback), the loop itself (select and its bookkeeping, on CPU) and waiting (wall
+time off CPU). ``--cprofile FILE`` also writes a cProfile of the whole flight (CPU clock) for
+pstats.
 
 Run: `.venv/bin/python bench/profile_step.py [--law paper|predictive] [--cprofile out.prof]`.
 """
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import asyncio.events
 import collections
 import cProfile
 import functools
@@ -35,6 +39,10 @@ import companion.mavlink.tlog as tlog
 import companion.tracker as tracker
 import companion.tracking.control_step as control_step
 import companion.tracking.intake as intake
+import sim_bridge.autopilot.base as autopilot_base
+import sim_bridge.models.camera as camera
+import sim_bridge.models.gimbal as gimbal
+import sim_bridge.models.target as target
 import sim_bridge.report as plant_report
 import sim_bridge.server as server
 import sim_bridge.world as world
@@ -57,10 +65,21 @@ PARTS: tuple[tuple[Any, str, str], ...] = (
     (link.MavlinkLink, "send", "app: pack and send"),
     (tlog.TlogWriter, "write", "app: tlog"),
     (server.Plant, "_emit", "plant: streams built, packed, sent"),
+    (server.Plant, "_build", "plant: a stream's messages built"),
+    (server.Plant, "_send_detection", "plant: a detection built and sent"),
+    (server.Plant, "_send", "plant: a message packed and sent"),
+    (server._UdpLink, "send", "plant: sendto"),
     (server.Plant, "_on_bytes", "plant: input parsed and handled"),
+    (server.Plant, "_handle", "plant: a message handled"),
     (server.Plant, "_step", "plant: world step, observe, trace"),
     (world.World, "step", "plant: autopilot, airframe, gimbal, target"),
+    (autopilot_base.Autopilot, "step", "plant: autopilot and airframe (sub-steps)"),
+    (gimbal.Gimbal, "step", "plant: gimbal"),
+    (target.TargetModel, "step", "plant: target"),
     (world.World, "observe", "plant: camera, ground truth"),
+    (world, "in_view", "plant: in view (projection)"),
+    (camera.CameraModel, "capture", "plant: camera capture"),
+    (plant_report.GroundTruth, "record", "plant: ground truth sample"),
     (plant_report.TraceWriter, "write", "plant: trace row"),
     (ardupilotmega.MAVLink, "parse_buffer", "both: pymavlink parse_buffer"),
 )
@@ -81,6 +100,29 @@ def _timed(
     return wrapper
 
 
+def _owner(handle: asyncio.events.Handle) -> str:
+    """Who an event-loop callback works for: the plant's task or socket, else the app."""
+    owner = getattr(handle._callback, "__self__", None)
+    if isinstance(owner, asyncio.Task):
+        return "plant" if owner.get_coro().__qualname__.startswith("Plant.") else "app"
+    protocol = getattr(owner, "_protocol", None)
+    return "plant" if isinstance(protocol, server._UdpLink) else "app"
+
+
+def _attribute_callbacks(acc: collections.Counter[str]) -> None:
+    """Sum each event-loop callback's CPU time under its owner (``_owner``)."""
+    run = asyncio.events.Handle._run
+
+    def timed_run(handle: asyncio.events.Handle) -> None:
+        t0 = time.thread_time_ns()
+        try:
+            run(handle)
+        finally:
+            acc[_owner(handle)] += time.thread_time_ns() - t0
+
+    asyncio.events.Handle._run = timed_run  # type: ignore[method-assign]
+
+
 def flight(law: str, log_dir: Path) -> Flight:
     """The lockstep demo's flight (bench_app.lockstep_speedup's) with the given law."""
     cfg = load_config(PAPER_CONFIG)
@@ -98,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     calls: collections.Counter[str] = collections.Counter()
     for owner, name, key in PARTS:
         setattr(owner, name, _timed(getattr(owner, name), key, acc, calls))
+    owners: collections.Counter[str] = collections.Counter()
+    _attribute_callbacks(owners)
     prof = cProfile.Profile(time.process_time) if args.cprofile else None
     with tempfile.TemporaryDirectory() as work:
         cpu0, wall0 = time.thread_time_ns(), time.perf_counter()
@@ -116,6 +160,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{r['duration_s'] / cpu_s:.1f}x on CPU time; wall {wall_s:.2f} s, lockstep speed-up "
         f"{r['wall']['speedup_achieved']}x, lockstep timeouts {r['wall']['lockstep_timeouts']}"
     )
+    loop_s = cpu_s - (owners["plant"] + owners["app"]) / 1e9
+    split = {**{k: owners[k] / 1e9 for k in ("app", "plant")}, "loop": loop_s, "waiting": wall_s - cpu_s}
+    print("  wall time per simulated second: " + ", ".join(
+        f"{k} {1e3 * v / r['duration_s']:.0f} ms" for k, v in split.items()
+    ))  # fmt: skip
     print(f"  {'part (inclusive)':46s} {'us/step':>8s} {'calls':>7s} {'us/call':>8s}")
     for _, _, key in PARTS:
         n = calls[key]

@@ -43,6 +43,7 @@ from sim_bridge.models.vehicle import (
     Vehicle,
     VehicleState,
     VelocityDemand,
+    euler_rates,
     tilt_error,
 )
 
@@ -326,7 +327,7 @@ class ArduCopterMultirotor(InnerLoop):
         p = self.params
         g = GRAVITY_M_S2
         tgt, w = self._att_target, self._ang_vel
-        dr, dp, dy = Rotation(tgt[0], tgt[1], 0.0).euler_rates(w[0], w[1], w[2])
+        dr, dp, dy = euler_rates(tgt[0], tgt[1], w[0], w[1], w[2])
         tgt[0] += dr * dt_s
         tgt[1] += dp * dt_s
         tgt[2] = math.remainder(tgt[2] + dy * dt_s, 2.0 * math.pi)

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from sim_bridge.models.gimbal import GimbalPose, camera_to_ned
+from sim_bridge.models.gimbal import GimbalPose, ned_to_camera
 from sim_bridge.models.target import TargetTruth
 from sim_bridge.models.vehicle import VehicleState
 
@@ -83,14 +83,15 @@ def project(
     cam: Camera, vehicle: VehicleState, pose: GimbalPose, north: float, east: float, down: float
 ) -> tuple[float, float] | None:
     """Normalised image point (x right, y down, 0..1 inside) of a NED point; None if behind."""
-    r = camera_to_ned(vehicle.roll, vehicle.pitch, vehicle.yaw, pose.pan, pose.tilt)
-    rel = np.array([north - vehicle.north, east - vehicle.east, down - vehicle.down])
-    xc, yc, zc = r.T @ rel
+    xc, yc, zc = ned_to_camera(
+        vehicle.roll, vehicle.pitch, vehicle.yaw, pose.pan, pose.tilt,
+        north - vehicle.north, east - vehicle.east, down - vehicle.down,
+    )  # fmt: skip
     if xc <= 1e-6:
         return None
     u = 0.5 + 0.5 * (yc / xc) / math.tan(math.radians(cam.hfov_deg) / 2.0)
     v = 0.5 + 0.5 * (zc / xc) / math.tan(math.radians(cam.vfov_deg) / 2.0)
-    return float(u), float(v)
+    return u, v
 
 
 def in_view(

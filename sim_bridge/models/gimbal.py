@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_bridge.models.vehicle import Rotation
+
 MAX_PAN_RATE_RAD_S = math.radians(90.0)
 MAX_TILT_RATE_RAD_S = math.radians(60.0)
 TILT_MIN_RAD = math.radians(-30.0)  # up
@@ -106,8 +108,8 @@ def _axes_for(
     """The pan and tilt (within the tilt axis's range) that point the line of sight at this
     pitch above the horizon and this heading, from an airframe at this attitude, rad."""
     c = math.cos(horizon_pitch_rad)
-    line_ned = np.array([c * math.cos(heading_rad), c * math.sin(heading_rad), -math.sin(horizon_pitch_rad)])
-    x, y, z = body_to_ned(roll_rad, pitch_rad, yaw_rad).T @ line_ned
+    line_ned = (c * math.cos(heading_rad), c * math.sin(heading_rad), -math.sin(horizon_pitch_rad))
+    x, y, z = Rotation(roll_rad, pitch_rad, yaw_rad).to_body(*line_ned)
     tilt = math.atan2(z, math.hypot(x, y))
     return math.atan2(y, x), min(max(tilt, TILT_MIN_RAD), TILT_MAX_RAD)
 
@@ -141,15 +143,51 @@ def camera_to_ned(roll: float, pitch: float, yaw: float, pan: float, tilt: float
     return body_to_ned(roll, pitch, yaw) @ camera_to_body(pan, tilt)
 
 
-def vehicle_frame_quaternion(
-    roll: float, pitch: float, pan: float, tilt: float
-) -> tuple[float, float, float, float]:
+def ned_to_camera(
+    roll: float, pitch: float, yaw: float, pan: float, tilt: float, n: float, e: float, d: float
+) -> tuple[float, float, float]:
+    """A NED vector in camera axes: camera_to_ned(...).T @ (n, e, d), without numpy (the plant's
+    projection runs every step)."""
+    x, y, z = Rotation(roll, pitch, yaw).to_body(n, e, d)
+    cp, sp, ct, st = math.cos(pan), math.sin(pan), math.cos(tilt), math.sin(tilt)
+    x1, y1 = cp * x + sp * y, cp * y - sp * x  # rot_z(pan).T
+    return ct * x1 + st * z, y1, ct * z - st * x1  # rot_y(-tilt).T
+
+
+Quaternion = tuple[float, float, float, float]
+
+
+def euler_quaternion(roll: float, pitch: float, yaw: float) -> Quaternion:
+    """Unit quaternion (w, x, y, z, w >= 0) of body_to_ned(roll, pitch, yaw), in closed form."""
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    q = (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+    return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
+
+
+def vehicle_frame_quaternion(roll: float, pitch: float, pan: float, tilt: float) -> Quaternion:
     """GIMBAL_DEVICE_ATTITUDE_STATUS.q: the camera's attitude in MAVLink's vehicle frame (the
-    earth frame turned by the heading), so with the airframe's roll and pitch in it, rad."""
-    return quaternion(camera_to_ned(roll, pitch, 0.0, pan, tilt))
+    earth frame turned by the heading), so with the airframe's roll and pitch in it, rad:
+    quaternion(camera_to_ned(roll, pitch, 0, pan, tilt)), as the product of the airframe's
+    and the mount's quaternions (no matrices: it goes out at 10 Hz and with every detection)."""
+    aw, ax, ay, az = euler_quaternion(roll, pitch, 0.0)
+    mw, mx, my, mz = euler_quaternion(0.0, -tilt, pan)  # camera_to_body = rot_z(pan) @ rot_y(-tilt)
+    q = (
+        aw * mw - ax * mx - ay * my - az * mz,
+        aw * mx + ax * mw + ay * mz - az * my,
+        aw * my - ax * mz + ay * mw + az * mx,
+        aw * mz + ax * my - ay * mx + az * mw,
+    )
+    return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
 
 
-def quaternion(r: np.ndarray) -> tuple[float, float, float, float]:
+def quaternion(r: np.ndarray) -> Quaternion:
     """Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method, w >= 0).
 
     Hand-written: numpy has no rotation type and scipy is not a dependency of the plant.

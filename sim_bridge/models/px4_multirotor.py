@@ -116,6 +116,31 @@ def _alpha(dt_s: float, cutoff_hz: float) -> float:
     return dt_s / (dt_s + 1.0 / (2.0 * math.pi * cutoff_hz))
 
 
+@dataclass(frozen=True, slots=True)
+class _Px4Limits:
+    """The parameters' angles and rates in rad and rad/s, converted once (they are read per
+    control period)."""
+
+    tilt_max: float
+    sin_tilt_max: float
+    cos_tilt_max: float
+    roll_rate: float
+    pitch_rate: float
+    yaw_rate: float
+
+    @staticmethod
+    def of(p: Px4Params) -> _Px4Limits:
+        tilt_max = math.radians(p.MPC_TILTMAX_AIR)
+        return _Px4Limits(
+            tilt_max,
+            math.sin(tilt_max),
+            math.cos(tilt_max),
+            math.radians(p.MC_ROLLRATE_MAX),
+            math.radians(p.MC_PITCHRATE_MAX),
+            math.radians(p.MC_YAWRATE_MAX),
+        )
+
+
 class Px4Multirotor(InnerLoop):
     """mc_pos_control's velocity loop, mc_att_control and SIH around one Vehicle."""
 
@@ -127,6 +152,8 @@ class Px4Multirotor(InnerLoop):
         self.airframe = airframe
         self._rng = np.random.default_rng([vehicle.seed, 14])
         self._cmd = RateCommand(0.0, 0.0, 0.0, GRAVITY_M_S2)
+        self._limits = _Px4Limits.of(self.params)
+        self._period_coeffs: dict[float, tuple[float, float, float]] = {}
         self.reset()
 
     def reset(self) -> None:
@@ -144,58 +171,67 @@ class Px4Multirotor(InnerLoop):
             self.vehicle.step(self._cmd, self.airframe, h)
         return self.vehicle.state
 
+    def _period(self, dt_s: float) -> tuple[float, float, float]:
+        """The filters' coefficients for one control period dt_s: the vz error's decay and its
+        noise's scale, the dv/dt low-pass's alpha (worked out once: the period is the EKF's)."""
+        k = self._period_coeffs.get(dt_s)
+        if k is None:
+            decay = math.exp(-dt_s / VD_ERROR_TAU_S)
+            scale = VD_ERROR_SIGMA_M_S * math.sqrt(1.0 - decay * decay)
+            k = self._period_coeffs[dt_s] = (decay, scale, _alpha(dt_s, self.params.MPC_VELD_LP))
+        return k
+
     def _control(self, demand: VelocityDemand, dt_s: float) -> None:
-        p = self.params
+        p, lim = self.params, self._limits
         st = self.vehicle.state
         g = GRAVITY_M_S2
         # The vertical-speed estimate's error (EKF2 on SIH): the vz the loop holds is off by it.
-        decay = math.exp(-dt_s / VD_ERROR_TAU_S)
+        decay, noise_scale, a = self._period(dt_s)
         noise = float(self._rng.standard_normal())
-        self.vd_error_m_s = (
-            decay * self.vd_error_m_s + VD_ERROR_SIGMA_M_S * math.sqrt(1.0 - decay * decay) * noise
-        )
-        vel = (st.vn, st.ve, st.vd + self.vd_error_m_s)
+        self.vd_error_m_s = decay * self.vd_error_m_s + noise_scale * noise
+        vn, ve, vd = st.vn, st.ve, st.vd + self.vd_error_m_s
         # MulticopterPositionControl::set_vehicle_states: dv/dt, low-passed.
-        a = _alpha(dt_s, p.MPC_VELD_LP)
-        for i in range(3):
-            self._vel_dot[i] += a * ((vel[i] - self._vel_prev[i]) / dt_s - self._vel_dot[i])
-        self._vel_prev = vel
+        prev, vel_dot = self._vel_prev, self._vel_dot
+        vel_dot[0] += a * ((vn - prev[0]) / dt_s - vel_dot[0])
+        vel_dot[1] += a * ((ve - prev[1]) / dt_s - vel_dot[1])
+        vel_dot[2] += a * ((vd - prev[2]) / dt_s - vel_dot[2])
+        self._vel_prev = (vn, ve, vd)
         # _positionControl: velocity setpoint limits.
         sp_n, sp_e = demand.vn, demand.ve
         sp_speed = math.hypot(sp_n, sp_e)
         if sp_speed > p.MPC_XY_VEL_MAX:
             sp_n, sp_e = sp_n * p.MPC_XY_VEL_MAX / sp_speed, sp_e * p.MPC_XY_VEL_MAX / sp_speed
         sp_d = min(max(demand.vd, -p.MPC_Z_VEL_MAX_UP), p.MPC_Z_VEL_MAX_DN)
-        # _velocityControl: PID on the velocity error, D on the measured acceleration.
-        gains_p = (p.MPC_XY_VEL_P_ACC, p.MPC_XY_VEL_P_ACC, p.MPC_Z_VEL_P_ACC)
-        gains_i = (p.MPC_XY_VEL_I_ACC, p.MPC_XY_VEL_I_ACC, p.MPC_Z_VEL_I_ACC)
-        gains_d = (p.MPC_XY_VEL_D_ACC, p.MPC_XY_VEL_D_ACC, 0.0)
-        err = [sp_n - vel[0], sp_e - vel[1], sp_d - vel[2]]
-        acc = [gains_p[i] * err[i] + self._vel_int[i] - gains_d[i] * self._vel_dot[i] for i in range(3)]
+        # _velocityControl: PID on the velocity error, D on the measured acceleration (none on z).
+        kp_xy, kp_z, kd_xy = p.MPC_XY_VEL_P_ACC, p.MPC_Z_VEL_P_ACC, p.MPC_XY_VEL_D_ACC
+        vel_int = self._vel_int
+        err_n, err_e, err_d = sp_n - vn, sp_e - ve, sp_d - vd
+        acc_n = kp_xy * err_n + vel_int[0] - kd_xy * vel_dot[0]
+        acc_e = kp_xy * err_e + vel_int[1] - kd_xy * vel_dot[1]
+        acc_d = kp_z * err_d + vel_int[2]
         # _accelerationControl: tilt-limited body z, thrust for the vertical demand at that tilt.
-        bx, by, bz = -acc[0], -acc[1], g
+        bx, by, bz = -acc_n, -acc_e, g
         norm = math.sqrt(bx * bx + by * by + bz * bz)
         bx, by, bz = bx / norm, by / norm, bz / norm
-        tilt_max = math.radians(p.MPC_TILTMAX_AIR)
         tilt = math.acos(min(1.0, bz))
-        if tilt > tilt_max:
+        if tilt > lim.tilt_max:
             horiz = math.hypot(bx, by)
-            bx, by, bz = bx / horiz * math.sin(tilt_max), by / horiz * math.sin(tilt_max), math.cos(tilt_max)
-        thrust = (g - acc[2]) / bz
+            bx, by, bz = bx / horiz * lim.sin_tilt_max, by / horiz * lim.sin_tilt_max, lim.cos_tilt_max
+        thrust = (g - acc_d) / bz
         thrust_max = self.airframe.thrust_max_m_s2
         saturated_z = thrust >= thrust_max
         thrust = min(max(thrust, 0.0), thrust_max)
         # Anti-windup: vertical by clamping, horizontal by tracking (Rundqwist) while saturated.
-        if saturated_z and err[2] <= 0.0:
-            err[2] = 0.0
+        if saturated_z and err_d <= 0.0:
+            err_d = 0.0
         prod_n, prod_e = -thrust * bx, -thrust * by
-        if acc[0] * acc[0] + acc[1] * acc[1] > prod_n * prod_n + prod_e * prod_e:
-            arw = 2.0 / p.MPC_XY_VEL_P_ACC
-            err[0] -= arw * (acc[0] - prod_n)
-            err[1] -= arw * (acc[1] - prod_e)
-        for i in range(3):
-            self._vel_int[i] += err[i] * gains_i[i] * dt_s
-        self._vel_int[2] = min(max(self._vel_int[2], -g), g)
+        if acc_n * acc_n + acc_e * acc_e > prod_n * prod_n + prod_e * prod_e:
+            arw = 2.0 / kp_xy
+            err_n -= arw * (acc_n - prod_n)
+            err_e -= arw * (acc_e - prod_e)
+        vel_int[0] += err_n * p.MPC_XY_VEL_I_ACC * dt_s
+        vel_int[1] += err_e * p.MPC_XY_VEL_I_ACC * dt_s
+        vel_int[2] = min(max(vel_int[2] + err_d * p.MPC_Z_VEL_I_ACC * dt_s, -g), g)
         # mc_att_control: the thrust axis by the shortest arc (reduced attitude), then the yaw
         # error to the heading mc_pos_control saw, P in the body frame, plus the yawspeed
         # feed-forward about the earth's z axis.
@@ -207,9 +243,7 @@ class Px4Multirotor(InnerLoop):
         fx, fy, fz = att.to_body(0.0, 0.0, 1.0)
         ff = demand.yaw_rate
         cmd = self._cmd
-        roll_max, pitch_max = math.radians(p.MC_ROLLRATE_MAX), math.radians(p.MC_PITCHRATE_MAX)
-        yaw_max = math.radians(p.MC_YAWRATE_MAX)
-        cmd.roll_rate = min(max(p.MC_ROLL_P * exb + ff * fx, -roll_max), roll_max)
-        cmd.pitch_rate = min(max(p.MC_PITCH_P * eyb + ff * fy, -pitch_max), pitch_max)
-        cmd.yaw_rate = min(max(p.MC_YAW_P * yaw_err + ff * fz, -yaw_max), yaw_max)
+        cmd.roll_rate = min(max(p.MC_ROLL_P * exb + ff * fx, -lim.roll_rate), lim.roll_rate)
+        cmd.pitch_rate = min(max(p.MC_PITCH_P * eyb + ff * fy, -lim.pitch_rate), lim.pitch_rate)
+        cmd.yaw_rate = min(max(p.MC_YAW_P * yaw_err + ff * fz, -lim.yaw_rate), lim.yaw_rate)
         cmd.thrust_m_s2 = thrust

@@ -97,6 +97,21 @@ class Rotation:
         return p + a * self.sp / self.cp, q * self.cr - r * self.sr, a / self.cp
 
 
+def euler_rates(roll: float, pitch: float, p: float, q: float, r: float) -> tuple[float, float, float]:
+    """Rotation(roll, pitch, any yaw).euler_rates(p, q, r), without the rest of the rotation (the
+    airframe needs only this and the z axis per sub-step)."""
+    sr, cr, sp, cp = math.sin(roll), math.cos(roll), math.sin(pitch), math.cos(pitch)
+    a = q * sr + r * cr
+    return p + a * sp / cp, q * cr - r * sr, a / cp
+
+
+def z_axis(roll: float, pitch: float, yaw: float) -> tuple[float, float, float]:
+    """Rotation(roll, pitch, yaw).z_axis(), the same arithmetic."""
+    sr, cr, sp, cp = math.sin(roll), math.cos(roll), math.sin(pitch), math.cos(pitch)
+    sy, cy = math.sin(yaw), math.cos(yaw)
+    return cr * sp * cy + sr * sy, cr * sp * sy - sr * cy, cr * cp
+
+
 def tilt_error(
     z_from: tuple[float, float, float], z_to: tuple[float, float, float]
 ) -> tuple[float, float, float]:
@@ -170,16 +185,14 @@ class Vehicle:
         r1 = (
             r0 + (airframe.yaw_rate_p_1_s * e + self.yaw_rate_integral - airframe.yaw_damping_1_s * r0) * dt_s
         )
-        dr, dp, dy = Rotation(st.roll, st.pitch, 0.0).euler_rates(
-            0.5 * (p0 + p1), 0.5 * (q0 + q1), 0.5 * (r0 + r1)
-        )
+        dr, dp, dy = euler_rates(st.roll, st.pitch, 0.5 * (p0 + p1), 0.5 * (q0 + q1), 0.5 * (r0 + r1))
         st.roll += dr * dt_s
         st.pitch += dp * dt_s
         st.yaw = math.remainder(st.yaw + dy * dt_s, 2.0 * math.pi)
         st.roll_rate, st.pitch_rate, st.yaw_rate = p1, q1, r1
         # Translation: thrust along the tilted body axis, gravity, drag against the air (no wind).
         thrust = min(max(cmd.thrust_m_s2, 0.0), airframe.thrust_max_m_s2)
-        zx, zy, zz = Rotation(st.roll, st.pitch, st.yaw).z_axis()
+        zx, zy, zz = z_axis(st.roll, st.pitch, st.yaw)
         speed = math.sqrt(st.vn * st.vn + st.ve * st.ve + st.vd * st.vd)
         k = airframe.drag_linear_1_s + airframe.drag_quadratic_1_m * speed
         an = -thrust * zx - k * st.vn
