@@ -34,15 +34,11 @@ from sim_bridge.autopilot import FLAVOURS, Autopilot, SetpointIn
 from sim_bridge.autopilot.base import FORCE_DISARM_MAGIC, mavlink
 from sim_bridge.clock import PlantClock, give_passes
 from sim_bridge.models.camera import Detection
-from sim_bridge.models.gimbal import (
-    MANAGER_RANGES_RAD,
-    body_to_ned,
-    quaternion,
-    vehicle_frame_quaternion,
-)
+from sim_bridge.models.gimbal import MANAGER_RANGES_RAD, euler_quaternion, vehicle_frame_quaternion
 from sim_bridge.report import Sample, TraceWriter, write_report
 from sim_bridge.scenario import Scenario
 from sim_bridge.signing import setup as setup_signing
+from sim_bridge.wire import Message
 from sim_bridge.world import World
 
 SYSID = 1
@@ -547,16 +543,17 @@ class Plant:
 
     def _heartbeats(self) -> list[tuple[int, Any]]:
         """One HEARTBEAT per component: the autopilot's, the camera's, the gimbal's."""
-        mav, ap = self._mav, self.autopilot
-        autopilot = mav.heartbeat_encode(
-            mavlink.MAV_TYPE_QUADROTOR, ap.mav_autopilot, ap.base_mode(), ap.custom_mode(), ap.system_status()
+        ap, beat, active = self.autopilot, mavlink.MAVLink_heartbeat_message, mavlink.MAV_STATE_ACTIVE
+        autopilot = Message(
+            beat,
+            mavlink.MAV_TYPE_QUADROTOR,
+            ap.mav_autopilot,
+            ap.base_mode(),
+            ap.custom_mode(),
+            ap.system_status(),
         )
-        camera = mav.heartbeat_encode(
-            mavlink.MAV_TYPE_CAMERA, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
-        )
-        gimbal = mav.heartbeat_encode(
-            mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE
-        )
+        camera = Message(beat, mavlink.MAV_TYPE_CAMERA, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, active)
+        gimbal = Message(beat, mavlink.MAV_TYPE_GIMBAL, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, active)
         beats = [(COMPID_AUTOPILOT, autopilot), (COMPID_CAMERA, camera)]
         return [*beats, (COMPID_GIMBAL, gimbal)] if self.has_gimbal else beats
 
@@ -564,27 +561,31 @@ class Plant:
         st = self.vehicle.state
         rates = (st.roll_rate, st.pitch_rate, st.yaw_rate)
         att_ms = self.clock.attitude_time_boot_ms
-        return [(COMPID_AUTOPILOT, self._mav.attitude_encode(att_ms, st.roll, st.pitch, st.yaw, *rates))]
+        msg = Message(mavlink.MAVLink_attitude_message, att_ms, st.roll, st.pitch, st.yaw, *rates)
+        return [(COMPID_AUTOPILOT, msg)]
 
     def _attitude_quaternion(self) -> list[tuple[int, Any]]:
         st = self.vehicle.state
-        q = quaternion(body_to_ned(st.roll, st.pitch, st.yaw))
+        q = euler_quaternion(st.roll, st.pitch, st.yaw)
         rates = (st.roll_rate, st.pitch_rate, st.yaw_rate)
         att_ms = self.clock.attitude_time_boot_ms
-        return [(COMPID_AUTOPILOT, self._mav.attitude_quaternion_encode(att_ms, *q, *rates))]
+        return [(COMPID_AUTOPILOT, Message(mavlink.MAVLink_attitude_quaternion_message, att_ms, *q, *rates))]
 
     def _local_position_ned(self) -> list[tuple[int, Any]]:
         st = self.vehicle.state
         vd = self.autopilot.reported_vd_m_s  # what the autopilot believes (PX4's estimate drifts)
         ms = self.clock.time_boot_ms
-        msg = self._mav.local_position_ned_encode(ms, st.north, st.east, st.down, st.vn, st.ve, vd)
+        msg = Message(
+            mavlink.MAVLink_local_position_ned_message, ms, st.north, st.east, st.down, st.vn, st.ve, vd
+        )
         return [(COMPID_AUTOPILOT, msg)]
 
     def _global_position_int(self) -> list[tuple[int, Any]]:
         st = self.vehicle.state
         lat, lon, alt = self.world.vehicle_geodetic()
         hdg_cdeg = round(math.degrees(st.yaw) % 360.0 * 100.0) % 36000
-        msg = self._mav.global_position_int_encode(
+        msg = Message(
+            mavlink.MAVLink_global_position_int_message,
             self.clock.time_boot_ms,
             round(lat * 1e7),
             round(lon * 1e7),
@@ -601,7 +602,8 @@ class Plant:
         st = self.vehicle.state
         lat, lon, alt = self.world.vehicle_geodetic()
         cog_cdeg = round(math.degrees(math.atan2(st.ve, st.vn)) % 360.0 * 100.0) % 36000
-        msg = self._mav.gps_raw_int_encode(
+        msg = Message(
+            mavlink.MAVLink_gps_raw_int_message,
             self._time_boot_us,
             mavlink.GPS_FIX_TYPE_3D_FIX,
             round(lat * 1e7),
@@ -619,12 +621,13 @@ class Plant:
         ap = self.autopilot
         ready = ap.prearm_ready_s is not None and self.clock.t_s >= ap.prearm_ready_s
         health = _SENSORS | (mavlink.MAV_SYS_STATUS_PREARM_CHECK if ready else 0)
-        msg = self._mav.sys_status_encode(_SENSORS, _SENSORS, health, 200, 16200, -1, 90, 0, 0, 0, 0, 0, 0)
+        load = (200, 16200, -1, 90, 0, 0, 0, 0, 0, 0)  # load, voltage, current, battery %, drops, errors
+        msg = Message(mavlink.MAVLink_sys_status_message, _SENSORS, _SENSORS, health, *load)
         return [(COMPID_AUTOPILOT, msg)]
 
     def _extended_sys_state(self) -> list[tuple[int, Any]]:
         landed = self.autopilot.landed_state()
-        msg = self._mav.extended_sys_state_encode(mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
+        msg = Message(mavlink.MAVLink_extended_sys_state_message, mavlink.MAV_VTOL_STATE_UNDEFINED, landed)
         return [(COMPID_AUTOPILOT, msg)]
 
     def _home_position(self) -> list[tuple[int, Any]]:
@@ -657,7 +660,7 @@ class Plant:
 
     def _timesync(self) -> list[tuple[int, Any]]:
         # PX4 asks every link for its time (tc1 = 0) and estimates the offset from replies.
-        return [(COMPID_AUTOPILOT, self._mav.timesync_encode(0, self._time_boot_us * 1000))]
+        return [(COMPID_AUTOPILOT, Message(mavlink.MAVLink_timesync_message, 0, self._time_boot_us * 1000))]
 
     def _ping(self) -> list[tuple[int, Any]]:
         self._ping_seq += 1
@@ -710,7 +713,8 @@ class Plant:
         self, ms: int, roll: float, pitch: float, pan: float, tilt: float, pan_rate: float, tilt_rate: float
     ) -> Any:
         """GIMBAL_DEVICE_ATTITUDE_STATUS (q: gimbal.vehicle_frame_quaternion)."""
-        return self._mav.gimbal_device_attitude_status_encode(
+        return Message(
+            mavlink.MAVLink_gimbal_device_attitude_status_message,
             0,
             0,
             ms,
@@ -750,7 +754,8 @@ class Plant:
             status = self._gimbal_status(ms, det.roll, det.pitch, det.pan, det.tilt, 0.0, 0.0)
             self._send(COMPID_GIMBAL, status)
         if det.source == "image":
-            msg = mav.camera_tracking_image_status_encode(
+            msg = Message(
+                mavlink.MAVLink_camera_tracking_image_status_message,
                 mavlink.CAMERA_TRACKING_STATUS_FLAGS_ACTIVE,
                 mavlink.CAMERA_TRACKING_MODE_POINT,
                 mavlink.CAMERA_TRACKING_TARGET_DATA_IN_STATUS,
