@@ -9,7 +9,7 @@ too, by who ran each event-loop callback: the plant (its task and its socket's r
 time off CPU). ``--cprofile FILE`` also writes a cProfile of the whole flight (CPU clock) for
 pstats.
 
-Run: `.venv/bin/python bench/profile_step.py [--law paper|predictive] [--cprofile out.prof]`.
+Run: `.venv/bin/python bench/profile_step.py [--law paper|predictive] [--split-only] [--cprofile out.prof]`.
 """
 
 from __future__ import annotations
@@ -135,10 +135,15 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--law", default="paper", help="paper (default), predictive, ...")
     p.add_argument("--cprofile", metavar="FILE", help="also write a cProfile of the flight (CPU clock)")
+    p.add_argument(
+        "--split-only",
+        action="store_true",
+        help="time no parts, only the split (the parts' timers cost ~1 us a call)",
+    )
     args = p.parse_args(argv)
     acc: collections.Counter[str] = collections.Counter()
     calls: collections.Counter[str] = collections.Counter()
-    for owner, name, key in PARTS:
+    for owner, name, key in () if args.split_only else PARTS:
         setattr(owner, name, _timed(getattr(owner, name), key, acc, calls))
     owners: collections.Counter[str] = collections.Counter()
     _attribute_callbacks(owners)
@@ -166,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{k} {1e3 * v / r['duration_s']:.0f} ms" for k, v in split.items()
     ))  # fmt: skip
     print(f"  {'part (inclusive)':46s} {'us/step':>8s} {'calls':>7s} {'us/call':>8s}")
-    for _, _, key in PARTS:
+    for _, _, key in () if args.split_only else PARTS:
         n = calls[key]
         per_call = acc[key] / 1e3 / n if n else 0.0
         print(f"  {key:46s} {acc[key] / 1e3 / steps:8.0f} {n:7d} {per_call:8.0f}")

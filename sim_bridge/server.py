@@ -38,7 +38,7 @@ from sim_bridge.models.gimbal import MANAGER_RANGES_RAD, euler_quaternion, vehic
 from sim_bridge.report import Sample, TraceWriter, write_report
 from sim_bridge.scenario import Scenario
 from sim_bridge.signing import setup as setup_signing
-from sim_bridge.wire import Message
+from sim_bridge.wire import Message, single_frame
 from sim_bridge.world import World
 
 SYSID = 1
@@ -816,6 +816,8 @@ class Plant:
         if self._link_down():
             self.counters["dropped_link_down"] += 1
             return
+        if self._fast_setpoint(key, data):
+            return
         parser = self._parsers.get(key)
         if parser is None:
             parser = self._parsers[key] = self._codec(COMPID_AUTOPILOT)
@@ -863,7 +865,6 @@ class Plant:
             return
         t = self.clock.t_s
         if mtype == "SET_POSITION_TARGET_LOCAL_NED":
-            self.setpoints_received += 1
             sp = SetpointIn(
                 msg.coordinate_frame,
                 msg.type_mask,
@@ -876,10 +877,7 @@ class Plant:
                 msg.yaw,
                 msg.yaw_rate,
             )
-            refused = self.autopilot.offer_setpoint(sp, t)
-            if refused is not None:
-                self.refused[refused] += 1
-            self.clock.setpoint_stamp(msg.time_boot_ms)
+            self._setpoint(sp, msg.time_boot_ms)
         elif mtype in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(msg)
         elif mtype == "SET_MODE":
@@ -901,6 +899,32 @@ class Plant:
                 )
         else:
             self.counters["ignored"] += 1
+
+    def _setpoint(self, sp: SetpointIn, time_boot_ms: int) -> None:
+        """A SET_POSITION_TARGET_LOCAL_NED for this system, from the parser or _fast_setpoint."""
+        self.setpoints_received += 1
+        refused = self.autopilot.offer_setpoint(sp, self.clock.t_s)
+        if refused is not None:
+            self.refused[refused] += 1
+        self.clock.setpoint_stamp(time_boot_ms)
+
+    def _fast_setpoint(self, key: object, data: bytes) -> bool:
+        """A UDP datagram that is one unsigned SET_POSITION_TARGET_LOCAL_NED (the lockstep answer,
+        every step), handled without pymavlink's parser; False: the parser's to read."""
+        if self.config.signing_key is not None or not isinstance(key, tuple) or key[0] != "udp":
+            return False  # signatures are pymavlink's to check; a TCP stream may split frames
+        f = single_frame(data, mavlink.MAVLink_set_position_target_local_ned_message)
+        if f is None:
+            return False
+        time_boot_ms, x, y, z, vx, vy, vz, _, _, _, yaw, yaw_rate, type_mask, target_system, _, frame = f
+        self.counters["in_SET_POSITION_TARGET_LOCAL_NED"] += 1
+        if target_system in (0, SYSID):
+            try:
+                self._setpoint(SetpointIn(frame, type_mask, x, y, z, vx, vy, vz, yaw, yaw_rate), time_boot_ms)
+            except Exception:
+                self.counters["handler_errors"] += 1  # as _on_bytes counts the parser's messages
+        self._check_waiters()
+        return True
 
     def _ack(self, command: int, result: int, msg: Any, compid: int) -> None:
         ack = self._mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())

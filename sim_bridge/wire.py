@@ -1,10 +1,14 @@
-"""MAVLink 2 messages packed straight from their field values, for the plant's streams.
+"""MAVLink 2 messages packed straight from their field values, for the plant's streams, and
+the plant's most common input read straight off its datagram.
 
 pymavlink's ``x_encode(...).pack(mav)`` builds a message object, a header object and a
 bytearray per message, about 6 us of CPU; the plant sends 4.4 messages per 20 ms step, most of
 them the same few streams. ``Message(cls, fields).pack(mav)`` makes the same bytes (header,
 payload in wire order with its trailing zeros cut, CRC with the class's CRC extra) in about
 1 us. A signed link goes through pymavlink's own packing: signing stays pymavlink's.
+``single_frame(data, cls)`` reads a datagram that is exactly one unsigned MAVLink 2 frame of
+cls with a good CRC (a lockstep client's setpoint: one per step) without pymavlink's parser
+(about 20 us a datagram); anything else is left to the parser.
 """
 
 from __future__ import annotations
@@ -90,3 +94,25 @@ class Message:
         )
         frame = header + payload
         return frame + crc16.mcrf4xx(frame[1:] + layout.crc_extra).to_bytes(2, "little")
+
+
+def single_frame(data: bytes, cls: Any) -> tuple[Any, ...] | None:
+    """The fields, in wire order (cls.ordered_fieldnames), of data if it is exactly one unsigned
+    MAVLink 2 frame of message cls with a good CRC; else None."""
+    if len(data) < 13 or data[0] != MAGIC_V2 or data[2] != 0:  # incompat flags: no signature
+        return None
+    layout = _LAYOUTS.get(cls)
+    if layout is None:
+        layout = _LAYOUTS[cls] = _Layout(cls)
+    size = layout.unpacker.size
+    n = data[1]
+    if (
+        len(data) != 12 + n
+        or n > size
+        or data[7] | data[8] << 8 != layout.id_low
+        or data[9] != layout.id_high
+    ):
+        return None
+    if crc16.mcrf4xx(data[1 : 10 + n] + layout.crc_extra) != data[10 + n] | data[11 + n] << 8:
+        return None
+    return layout.unpacker.unpack(data[10 : 10 + n] + bytes(size - n))  # the cut zeros restored

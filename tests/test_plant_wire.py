@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from sim_bridge import Plant, PlantConfig, load_scenario
 from sim_bridge.scenario import find_scenario
 from sim_bridge.signing import setup as setup_signing
-from sim_bridge.wire import Message
+from sim_bridge.wire import Message, single_frame
 
 
 def _pymavlink_bytes(msg: Message, mav: mavlink.MAVLink) -> bytes:
@@ -72,3 +72,36 @@ def test_a_signed_link_is_packed_and_signed_by_pymavlink() -> None:
     parser = mavlink.MAVLink(None)
     setup_signing(parser, bytes(range(32)))
     assert parser.parse_char(signed).get_type() == "ATTITUDE"
+
+
+def test_a_single_setpoint_frame_is_read_as_pymavlink_reads_it() -> None:
+    cls = mavlink.MAVLink_set_position_target_local_ned_message
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=191)
+    sent = mav.set_position_target_local_ned_encode(
+        1234, 1, 1, 8, 0b0000_1001_1100_0111, 0, 0, 0, 2.5, -1.0, 0, 0, 0, 0, 0, 0.3
+    )
+    frame = bytes(sent.pack(mav))
+    fields = single_frame(frame, cls)
+    assert fields is not None
+    got = dict(zip(cls.ordered_fieldnames, fields, strict=True))
+    parsed = mavlink.MAVLink(None).parse_char(frame)
+    assert got == {name: getattr(parsed, name) for name in cls.ordered_fieldnames}
+
+
+def test_anything_but_one_unsigned_good_frame_of_the_message_is_left_to_the_parser() -> None:
+    cls = mavlink.MAVLink_set_position_target_local_ned_message
+    mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=191)
+    frame = bytes(
+        mav.set_position_target_local_ned_encode(1, 1, 1, 8, 0, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0).pack(mav)
+    )
+    bad_crc = frame[:-1] + bytes([frame[-1] ^ 1])
+    other = bytes(mav.heartbeat_encode(6, 8, 0, 0, 4).pack(mav))
+    signer = mavlink.MAVLink(None, srcSystem=255, srcComponent=191)
+    setup_signing(signer, bytes(range(32)))
+    signed = bytes(
+        signer.set_position_target_local_ned_encode(1, 1, 1, 8, 0, 0, 0, 0, 1.0, 0, 0, 0, 0, 0, 0, 0).pack(
+            signer
+        )
+    )
+    for data in (frame + frame, frame[:-3], bad_crc, other, signed, b"", b"\xfd" * 20):
+        assert single_frame(data, cls) is None
