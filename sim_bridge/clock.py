@@ -47,6 +47,7 @@ class PlantClock:
         self.answer_timeout_s = answer_timeout_s
         self.start_timeout_s = start_timeout_s
         self.step_index = 0
+        self._t_s = timing.state_time_s(0)  # read some 16 times a step: worked out once per step
         self.wall_start_s = time.monotonic()
         self._answer = asyncio.Event()
         self._awaited_ms = 0
@@ -57,7 +58,7 @@ class PlantClock:
 
     @property
     def t_s(self) -> float:
-        return self.timing.state_time_s(self.step_index)
+        return self._t_s
 
     @property
     def dt_s(self) -> float:
@@ -77,6 +78,7 @@ class PlantClock:
 
     def advance(self) -> None:
         self.step_index += 1
+        self._t_s = self.timing.state_time_s(self.step_index)
 
     def wall_elapsed_s(self) -> float:
         return time.monotonic() - self.wall_start_s

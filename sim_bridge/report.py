@@ -278,25 +278,37 @@ def write_report(report: dict[str, Any], path: str | Path) -> None:
     Path(path).write_text(json.dumps(report, indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
 
+# One trace row as csv.writer writes it (no field of it ever needs quoting), in one format
+# operation: csv's per-field path cost twice as much, every step.
+_TRACE_ROW = (
+    ",".join(
+        ("%.3f", "%s", "%d", "%d")  # t_s, mode, armed, offboard
+        + ("%.4f",) * 6  # north .. vd
+        + ("%.5f",) * 4  # roll .. yaw_rate
+        + ("%.4f", "%.4f", "%.5f", "%.3f", "%d")  # the target
+        + ("%.4f", "%.5f", "%.5f", "%d", "%.5f", "%.5f")  # distance, e2, e3, in view, pan, tilt
+    )
+    + "\r\n"
+)
+
+
 class TraceWriter:
     """The time series, one CSV row per plant step."""
 
     def __init__(self, path: str | Path) -> None:
         # Closed by close(): the file stays open for the whole run.
         self._file: TextIO = Path(path).open("w", newline="", encoding="utf-8")  # noqa: SIM115
-        self._csv = csv.writer(self._file)
-        self._csv.writerow(TRACE_FIELDS)
+        csv.writer(self._file).writerow(TRACE_FIELDS)
 
     def write(self, s: Sample) -> None:
         v, t = s.vehicle, s.target
-        self._csv.writerow(
-            (
-                f"{s.t_s:.3f}", s.mode, int(s.armed), int(s.offboard),
-                *(f"{x:.4f}" for x in (v.north, v.east, v.down, v.vn, v.ve, v.vd)),
-                *(f"{x:.5f}" for x in (v.roll, v.pitch, v.yaw, v.yaw_rate)),
-                f"{t.north:.4f}", f"{t.east:.4f}", f"{t.heading:.5f}", f"{t.speed:.3f}", int(t.visible),
-                f"{s.distance_m:.4f}", f"{s.e2_rad:.5f}", f"{s.e3_rad:.5f}", int(s.in_view),
-                f"{s.pan_rad:.5f}", f"{s.tilt_rad:.5f}",
+        self._file.write(
+            _TRACE_ROW
+            % (
+                s.t_s, s.mode, s.armed, s.offboard,
+                v.north, v.east, v.down, v.vn, v.ve, v.vd, v.roll, v.pitch, v.yaw, v.yaw_rate,
+                t.north, t.east, t.heading, t.speed, t.visible,
+                s.distance_m, s.e2_rad, s.e3_rad, s.in_view, s.pan_rad, s.tilt_rad,
             )
         )  # fmt: skip
 

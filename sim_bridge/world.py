@@ -10,7 +10,6 @@ then ``observe(t_s + dt_s)`` (camera capture, ground-truth sample).
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pymap3d
@@ -62,7 +61,7 @@ class World:
             mode=ap.mode,
             armed=ap.armed,
             offboard=ap.in_offboard,
-            vehicle=replace(st),
+            vehicle=st.copy(),
             target=tgt,
             in_view=view,
             pan_rad=pose.pan,

@@ -96,17 +96,8 @@ class TargetModel:
             de = v_mean * dt_s * math.sin(psi0 + 0.5 * omega * dt_s)
         t1 = s.t_s + dt_s
         nxt = self.segment_at(t1)
-        self.state = replace(
-            s,
-            t_s=t1,
-            north=s.north + dn,
-            east=s.east + de,
-            heading=math.remainder(psi1, 2.0 * math.pi),
-            speed=v1,
-            yaw_rate=omega,
-            accel=accel,
-            visible=nxt.visible,
-        )
+        heading = math.remainder(psi1, 2.0 * math.pi)
+        self.state = TargetTruth(t1, s.north + dn, s.east + de, heading, v1, omega, accel, nxt.visible)
         return self.state
 
     def jump(self, forward_m: float, right_m: float) -> TargetTruth:

@@ -59,6 +59,13 @@ class VehicleState:
     roll_rate: float = 0.0
     pitch_rate: float = 0.0
 
+    def copy(self) -> VehicleState:
+        """A snapshot (dataclasses.replace's generic path costs 2-5 us, the plant takes one a step)."""
+        return VehicleState(
+            self.north, self.east, self.down, self.vn, self.ve, self.vd, self.roll, self.pitch, self.yaw,
+            self.yaw_rate, self.an, self.ae, self.roll_rate, self.pitch_rate,
+        )  # fmt: skip
+
 
 class Rotation:
     """The ZYX body-to-NED rotation of one attitude, its trigonometry worked out once."""
