@@ -12,9 +12,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pymap3d
 
 from sim_bridge.autopilot import FLAVOURS, Autopilot
+from sim_bridge.geodesy import LocalFrame
 from sim_bridge.models.camera import CameraModel, in_view
 from sim_bridge.models.gimbal import Gimbal
 from sim_bridge.report import GroundTruth, Sample
@@ -40,6 +40,7 @@ class World:
         self.camera = CameraModel(cam, self.rng)
         self.ground_truth = GroundTruth(scenario.name, autopilot, scenario.R, scenario.settle_s)
         self._geodetic_now: tuple[float, float, float] | None = None  # the vehicle's, this step
+        self._home_frame = LocalFrame(scenario.home.lat_deg, scenario.home.lon_deg, scenario.home.alt_m)
         self.truth = self.observe(0.0)
 
     def step(self, t_s: float, dt_s: float) -> None:
@@ -72,9 +73,7 @@ class World:
 
     def geodetic(self, north: float, east: float, down: float) -> tuple[float, float, float]:
         """A local NED point (m) as latitude, longitude (deg) and altitude AMSL (m) about home."""
-        h = self.scenario.home
-        lat, lon, alt = pymap3d.ned2geodetic(north, east, down, h.lat_deg, h.lon_deg, h.alt_m)
-        return float(lat), float(lon), float(alt)
+        return self._home_frame.geodetic(north, east, down)
 
     def vehicle_geodetic(self) -> tuple[float, float, float]:
         """The vehicle's latitude, longitude (deg) and altitude (m AMSL) now, worked out once per
