@@ -49,7 +49,8 @@ class PlantClock:
         self.step_index = 0
         self._t_s = timing.state_time_s(0)  # read some 16 times a step: worked out once per step
         self.wall_start_s = time.monotonic()
-        self._answer = asyncio.Event()
+        self._answered = False  # the awaited state's answer has come
+        self._waiter: asyncio.Future[bool] | None = None  # wait_answer's, while it waits
         self._awaited_ms = 0
         self.answered_once = False
         self.timeouts = 0
@@ -101,7 +102,7 @@ class PlantClock:
     def state_sent(self, time_boot_ms: int) -> None:
         """The state stamped time_boot_ms went out; its answer is awaited from now."""
         self._awaited_ms = time_boot_ms
-        self._answer.clear()
+        self._answered = False
         if len(self._sent_wall_s) > RECENT_STATES:
             del self._sent_wall_s[next(iter(self._sent_wall_s))]
         self._sent_wall_s.setdefault(time_boot_ms, time.monotonic())
@@ -111,20 +112,31 @@ class PlantClock:
         sent = self._sent_wall_s.pop(time_boot_ms, None)
         if sent is not None:
             self.latencies_s.append(time.monotonic() - sent)
-        if time_boot_ms >= self._awaited_ms and not self._answer.is_set():
-            self.answered_once = True
-            self._answer.set()
+        if time_boot_ms >= self._awaited_ms and not self._answered:
+            self.answered_once = self._answered = True
+            if self._waiter is not None and not self._waiter.done():
+                self._waiter.set_result(True)
 
     async def wait_answer(self, timeout_s: float) -> bool:
         """True if the answer came within timeout_s of wall time.
 
-        asyncio.timeout, not asyncio.wait_for: on Python 3.11 wait_for returns the answer and
-        drops a cancellation that comes as the answer does, and the cancelled plant stepped on."""
-        if self._answer.is_set():
+        One future, resolved by the answer or by a timer: an asyncio.Event and asyncio.timeout
+        cost twice as much, once a step. Not asyncio.wait_for either: on Python 3.11 it returns
+        the answer and drops a cancellation that comes as the answer does, and the cancelled
+        plant stepped on; a task cancelled while it awaits a plain future always raises."""
+        if self._answered:
             return True
+        loop = asyncio.get_running_loop()
+        waiter = self._waiter = loop.create_future()
+        timer = loop.call_later(timeout_s, _expire, waiter)
         try:
-            async with asyncio.timeout(timeout_s):
-                await self._answer.wait()
-        except TimeoutError:
-            return False
-        return True
+            return await waiter
+        finally:
+            timer.cancel()
+            self._waiter = None
+
+
+def _expire(waiter: asyncio.Future[bool]) -> None:
+    """wait_answer's timer: no answer in time."""
+    if not waiter.done():
+        waiter.set_result(False)
