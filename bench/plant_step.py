@@ -1,6 +1,7 @@
 """The plant's own CPU per 20 ms step, no sockets and no app: the demo's scenario on PX4 in
 OFFBOARD, each step's output packed (into a sink, not a socket), one setpoint datagram read and
-handled, the physics, camera, truth and trace stepped (issue 22 item 3).
+handled, the physics, camera, truth and trace stepped (issue 22 item 3); and the lockstep
+handshake's own cost on the event loop (the state sent, its answer, the wait woken).
 
 What `bench/profile_step.py`'s split calls the plant, less the sockets and the event loop: the
 part a change to the plant's Python shows in, on a loaded machine too (CPU time).
@@ -11,6 +12,7 @@ Run: `.venv/bin/python bench/plant_step.py [--steps 3000]`.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import os
 import sys
 import tempfile
@@ -22,6 +24,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from companion.commands.demo import DEFAULT_SCENARIO
 from sim_bridge import Plant, PlantConfig, load_scenario
+from sim_bridge.autopilot.timing import PX4_SIH
+from sim_bridge.clock import PlantClock
 from sim_bridge.report import TraceWriter
 from sim_bridge.scenario import find_scenario
 
@@ -49,6 +53,19 @@ def _setpoint_frame() -> bytes:
     return bytes(msg.pack(mav))
 
 
+async def _handshake_us(steps: int) -> float:
+    """CPU per step of PlantClock's lockstep wait with an answer that comes one loop pass later."""
+    clock = PlantClock(PX4_SIH)
+    loop = asyncio.get_running_loop()
+    t0 = time.process_time()
+    for k in range(steps):
+        clock.state_sent(k)
+        loop.call_soon(clock.setpoint_stamp, k)
+        await clock.wait_answer(1.0)
+        clock.advance()
+    return 1e6 * (time.process_time() - t0) / steps
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=3000)
@@ -73,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         f"({1e3 * cpu_s / plant.clock.t_s:.1f} ms per simulated second), "
         f"{sink.frames / args.steps:.2f} frames a step, mode {plant.autopilot.mode}"
     )
+    print(f"lockstep handshake: {asyncio.run(_handshake_us(10 * args.steps)):.1f} us CPU per step")
     return 0
 
 
