@@ -14,7 +14,13 @@ from hypothesis import strategies as st
 from companion.control import law, limits
 from companion.control.controller import PaperController
 from companion.control.inner_loop import inner_loop_for
-from companion.control.predictive import FAR_ENTER_S, CameraView, PredictiveController, PredictiveParams
+from companion.control.predictive import (
+    FAR_ENTER_S,
+    OPENING_MARGIN_M,
+    CameraView,
+    PredictiveController,
+    PredictiveParams,
+)
 from companion.control.tracking_qp import SOLVER_LATE
 from companion.values import OwnMotion, TargetState
 
@@ -69,7 +75,14 @@ def test_plan_respects_every_limit_at_random_states(
     r_prev = 0.0
     for _ in range(3):  # the first step and two against its command
         out = ctl.step(own, car, DT_S)
-        assert not out.fallback
+        if out.fallback:  # only the guard against a plan that lets the gap to the band grow, as
+            # where the car drives off faster than the vehicle may fly, or a stopped car 4 m
+            # ahead with the vehicle closing at 3 m/s (the linearised plan overflies it); the
+            # paper's law then flies that step, within the limits layer after it
+            assert out.fallback.startswith("plan opens the distance")
+            assert abs(d - LAW.R - 0.5 * LAW.R_max) > 0.5 * LAW.R_max + OPENING_MARGIN_M
+            r_prev = min(max(out.yaw_rate, -lp.max_yaw_rate_rad_s), lp.max_yaw_rate_rad_s)
+            continue
         plan = ctl.plan
         assert plan is not None
         u, r = plan.inputs[:, :2], plan.inputs[:, 2]
