@@ -223,3 +223,20 @@ def test_eval_finds_a_scenario_by_name_in_the_suite_or_says_so_in_one_line(
     assert cli.main(["eval", "--scenario", "no-such-drive", "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("companion: error: --scenario 'no-such-drive'") and "\n" not in err
+
+
+@pytest.mark.parametrize(("plant", "autopilot"), [("models", "ardupilot"), ("mavlink", "px4")])
+def test_a_car_that_stops_under_cover_and_drives_back_is_found_by_search_and_lost_by_hold(
+    plant: str, autopilot: str
+) -> None:
+    """The default configuration (the plant's gimbal found and taken, SEARCH 20 s), the
+    predictive law: the car hides 8 s, stops and drives back past where it was lost. Searching
+    from where it was seen, the camera turned round, finds it within a few seconds; a vehicle
+    that holds after COAST, 24 m on with its nose ahead, never sees it again. Over MAVLink the
+    app itself flies it."""
+    path = str(SUITE / "stop-under-cover.toml")
+    specs = [RunSpec(path, "predictive", 5.0, 0, "estimator", plant, autopilot, search=s) for s in (True, False)]
+    held, searched = sorted(evaluation.run_all(specs, jobs=2), key=lambda r: r.spec.search)
+    assert searched.losses == searched.losses_reacquired == 1 and not searched.ends_lost
+    assert max(searched.reacquire_s) < 3.0 and searched.loss_d_max_m < 40.0
+    assert held.losses == 1 and held.losses_reacquired == 0 and held.ends_lost and held.loss_d_max_m > 150.0
