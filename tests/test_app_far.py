@@ -5,7 +5,7 @@
   beacon 25 m off): the paper's law and the predictive law (the one that flew away).
 - `--arm --takeoff --engage` from the ground, every law, both flavours: the car 40 m off drives
   away at once while the vehicle arms and climbs (the plant's repro of the real flight engaged
-  at 93 m this way).
+  at 93 m this way), the gimbal found and the autopilot's limits read on the way.
 
 Both are judged on the plant's ground-truth trace by tests/far_starts.Judge, the same rule as
 the models' property test, its clock and its start (tests/far_starts.Start) taken at the app's
@@ -24,7 +24,8 @@ from far_starts import AUTOPILOTS, LAWS, Judge, Rule, Start, band, law_config
 
 from companion.app import Bringup
 from companion.config import Config
-from companion.evaluation.flight import TRACE_NAME, Flight, fly
+from companion.control.autopilot_limits import LIMIT_PARAMS
+from companion.evaluation.flight import TRACE_NAME, Flight, FlightResult, fly
 from companion.telemetry import CSV_NAME, read_csv
 from sim_bridge.scenario import Scenario, load_scenario
 
@@ -79,12 +80,12 @@ def config(autopilot: str, law_name: str) -> Config:
 
 async def fly_and_judge(
     tmp_path: Path, autopilot: str, law_name: str, scenario: Scenario, **kw: object
-) -> Judge:
+) -> FlightResult:
     cfg = config(autopilot, law_name)
-    await fly(Flight(scenario, cfg, autopilot, log_dir=tmp_path, **kw))  # type: ignore[arg-type]
+    result = await fly(Flight(scenario, cfg, autopilot, log_dir=tmp_path, **kw))  # type: ignore[arg-type]
     judge = judged(tmp_path, autopilot, law_name, cfg)
     assert judge.settled and not judge.approach, f"{law_name} on {autopilot}: {judge.verdict()}"
-    return judge
+    return result
 
 
 @pytest.mark.parametrize("law_name", ["paper", "predictive"])
@@ -100,6 +101,11 @@ async def test_engaged_100_m_off_the_app_closes_into_the_band(
 async def test_arm_takeoff_engage_from_the_ground_closes_on_a_car_driving_off(
     tmp_path: Path, autopilot: str, law_name: str
 ) -> None:
-    await fly_and_judge(tmp_path, autopilot, law_name, load_scenario(SCEN / "far-ground.toml"),
-                        speedup=BRINGUP_SPEEDUP, start_airborne=False,
-                        bringup=Bringup(TAKEOFF_M, readiness_wait_s=1.0))  # fmt: skip
+    result = await fly_and_judge(tmp_path, autopilot, law_name, load_scenario(SCEN / "far-ground.toml"),
+                                 speedup=BRINGUP_SPEEDUP, start_airborne=False,
+                                 bringup=Bringup(TAKEOFF_M, readiness_wait_s=1.0))  # fmt: skip
+    # The default configuration's discovery on this path too: the plant's gimbal taken, the
+    # flavour's limit parameters read (the bring-up sends no setpoints, but the app listens).
+    tracker = result.app.tracker
+    assert tracker.gimbal.moves and tracker.gimbal.manager is not None
+    assert set(tracker.limit_reading.values) == set(LIMIT_PARAMS[autopilot])
