@@ -52,6 +52,7 @@ from companion.config import Config, parse_peer
 from companion.errors import UsageError
 from companion.events import Event
 from companion.mavlink.decode import (
+    DECODED_TYPES,
     DETECTION_TYPES,
     PARAM_REQUEST_TYPES,
     VEHICLE_TYPES,
@@ -185,13 +186,14 @@ class LinkBackend:
         own = (vc.own_sysid, vc.own_compid)
         self.vehicle = MavlinkLink(
             parse_url(connect), *own, self._on_vehicle_msg, self.tlog, self._on_lost, vc.signing_key,
-            vc.connect_timeout_s,
+            vc.connect_timeout_s, DECODED_TYPES,
         )  # fmt: skip
-        self.det_link = (
-            MavlinkLink(parse_url(detections_url), *own, self._on_det_msg, self.tlog, None, vc.signing_key)
-            if detections_url
-            else None
-        )
+        self.det_link = None
+        if detections_url:
+            self.det_link = MavlinkLink(
+                parse_url(detections_url), *own, self._on_det_msg, self.tlog, None, vc.signing_key,
+                decode_types=DETECTION_TYPES,
+            )  # fmt: skip
         self.det_peer = resolve_peer(cfg.detections.peer) if cfg.detections.peer else None
         self.decoder = Decoder(vc.autopilot)
         self.sources = SourceFilter(vc.sysid, vc.compid, cfg.camera.compids)

@@ -62,6 +62,9 @@ DETECTION_TYPES = frozenset(
     }
 )
 
+# Every type the decoder reads: the links build pymavlink's messages for these only.
+DECODED_TYPES = VEHICLE_TYPES | DETECTION_TYPES | PARAM_REQUEST_TYPES
+
 
 class SourceFilter:
     """Whom the vehicle link takes messages from, the same rule in both backends: vehicle
@@ -140,7 +143,7 @@ class Decoder:
         self.counters: Counter[str] = Counter()
         # Looked up once, not by building the method name on every message.
         self._handlers: dict[str, Callable[[Any], ev.Event | None]] = {
-            t: getattr(self, "_" + t.lower()) for t in VEHICLE_TYPES | DETECTION_TYPES | PARAM_REQUEST_TYPES
+            t: getattr(self, "_" + t.lower()) for t in DECODED_TYPES
         }
 
     def _drop(self, why: str) -> None:

@@ -2,11 +2,13 @@
 
 Parsing is pymavlink's MAVLink object (parse_buffer) in robust mode: a fresh parser per UDP
 datagram (whole packets), one per source on a byte stream (TCP, serial), so a truncated packet
-cannot corrupt what follows it. MAVLink 1
-packets and packets that fail their CRC are counted and dropped. On udpin links we send only
-to the peer the caller chose (the autopilot's address), never to whoever wrote last. With a
-signing key (companion.mavlink.signing) everything sent is signed and every parser refuses
-unsigned, wrongly signed and replayed packets (rx_bad_signature).
+cannot corrupt what follows it. MAVLink 1 packets and packets that fail their CRC are counted
+and dropped. A datagram's frames that pymavlink would take as they are skip its byte-by-byte
+parser (companion.mavlink.frames), and those of a type the reader does not decode
+(``decode_types``) are never built into objects. On udpin links we send only to the peer the
+caller chose (the autopilot's address), never to whoever wrote last. With a signing key
+(companion.mavlink.signing) everything sent is signed and every parser refuses unsigned,
+wrongly signed and replayed packets (rx_bad_signature).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import logging
 from collections.abc import Callable
 from typing import Any
 
-from companion.mavlink import signing
+from companion.mavlink import frames, signing
 from companion.mavlink.tlog import TlogWriter
 from companion.mavlink.transport import Address, Transport, open_transport
 from companion.mavlink.url import Endpoint
@@ -61,6 +63,7 @@ class MavlinkLink:
         on_lost: Callable[[str], None] | None = None,
         signing_key: bytes | None = None,
         connect_timeout_s: float = 0.0,
+        decode_types: frozenset[str] | None = None,
     ) -> None:
         self.endpoint = endpoint
         self.connect_timeout_s = connect_timeout_s  # tcp: how long a refused connect is retried
@@ -74,6 +77,11 @@ class MavlinkLink:
             self._signed = make_parser()
             signing.setup(self._signed, signing_key)
         self._parsers: dict[Address, mavlink2.MAVLink] = {}  # stream links: one per source
+        # datagram links: the ids built into pymavlink's messages (None: all), the rest RawMessage
+        self._decode_ids = frozenset(
+            mid for mid, name in frames.TYPE_NAMES.items() if decode_types is None or name in decode_types
+        )
+        self._frame_decoder = make_parser()  # its decode() only: no buffer, no signing state
         self._datagrams = endpoint.kind in ("udpin", "udpout")
         self.transport: Transport | None = None
         self.closed = False
@@ -132,9 +140,7 @@ class MavlinkLink:
 
     def _on_data(self, data: bytes, addr: Address) -> None:
         if self._datagrams:
-            # A datagram holds whole packets: a fresh parser (2 us) so a truncated tail
-            # cannot swallow the start of the next datagram.
-            self._parse(make_parser(self._signed), data, addr)
+            self._on_datagram(data, addr)
             return
         parser = self._parsers.get(addr)
         if parser is None:
@@ -144,6 +150,36 @@ class MavlinkLink:
             parser = self._parsers[addr] = make_parser(self._signed)
         if not self._parse(parser, data, addr):
             del self._parsers[addr]  # its buffer may hold the junk: start clean
+
+    def _on_datagram(self, data: bytes, addr: Address) -> None:
+        """A datagram holds whole packets: its frames one by one while pymavlink would take each
+        as it is; from the first it would not, the rest to a fresh parser (3 us), so a truncated
+        tail cannot swallow the start of the next datagram. Signed links: all to the parser."""
+        start, n = 0, len(data)
+        if self._signed is None:
+            while start < n:
+                end = frames.checked_frame(data, start)
+                if end is None:
+                    break
+                buf = data[start:end]
+                msg = self._frame_message(frames.frame_msgid(data, start), buf)
+                if msg is None:
+                    self.counters["rx_bad_data"] += 1
+                else:
+                    self._accept(msg, buf, addr)
+                start = end
+        if start < n:
+            self._parse(make_parser(self._signed), data[start:] if start else data, addr)
+
+    def _frame_message(self, msgid: int, buf: bytes) -> Any:
+        """pymavlink's message for a checked frame of a decoded type, else a RawMessage; None
+        if pymavlink refuses it after all (as its parser would: bad data)."""
+        if msgid not in self._decode_ids:
+            return frames.RawMessage(frames.TYPE_NAMES[msgid], buf)
+        try:
+            return self._frame_decoder.decode(bytearray(buf))
+        except mavlink2.MAVError:
+            return None
 
     def _parse(self, parser: mavlink2.MAVLink, data: bytes, addr: Address) -> bool:
         """Deliver the messages in data; False if the parser choked on it."""
@@ -172,11 +208,14 @@ class MavlinkLink:
                     )  # fmt: skip
                 self.counters["rx_mavlink1"] += 1
                 continue
-            self.counters["rx_messages"] += 1
-            if self.tlog is not None:
-                self.tlog.write(buf)
-            self.on_message(msg, addr)
+            self._accept(msg, buf, addr)
         return True
+
+    def _accept(self, msg: Any, buf: bytes | bytearray, addr: Address) -> None:
+        self.counters["rx_messages"] += 1
+        if self.tlog is not None:
+            self.tlog.write(buf)
+        self.on_message(msg, addr)
 
     def close(self) -> None:
         if self.transport is not None:

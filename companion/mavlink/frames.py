@@ -1,0 +1,69 @@
+"""MAVLink 2 frames read straight off a datagram, for the link's common case.
+
+pymavlink's parser takes a datagram byte stream through ``parse_char`` and builds a message
+object for every frame, read or not: about 10-13 us a frame on this machine, a third of the
+frames (ATTITUDE_QUATERNION, TIMESYNC, GPS_RAW_INT, ...) read by nobody in the app.
+``checked_frame`` accepts only a frame that pymavlink would accept as it is (MAVLink 2, no
+incompatibility flag, so unsigned, its length exact, an id of the dialect, its CRC with
+the id's CRC extra right); anything else is left to pymavlink's parser, so bad data is
+counted and dropped exactly as before. A frame of a type the reader does not decode becomes a
+``RawMessage``: its type, source and bytes, which is all that routing, counting, the tlog and
+MAVSDK's raw connection use.
+"""
+
+from __future__ import annotations
+
+import fastcrc
+
+from companion.mavlink.wire import mavlink2
+
+MAGIC_V2 = 0xFD
+HEADER_LEN = 10  # magic, len, incompat, compat, seq, sysid, compid, msgid (3 bytes)
+CRC_LEN = 2
+_crc16 = fastcrc.crc16.mcrf4xx  # pymavlink's own CRC when fastcrc is installed (a dependency)
+_CRC_EXTRA = {mid: bytes((cls.crc_extra,)) for mid, cls in mavlink2.mavlink_map.items()}
+TYPE_NAMES = {mid: cls.msgname for mid, cls in mavlink2.mavlink_map.items()}
+
+
+def checked_frame(data: bytes, start: int) -> int | None:
+    """The end of the frame at data[start:] if pymavlink would take it as it is, else None."""
+    n = len(data)
+    if n - start < HEADER_LEN + CRC_LEN or data[start] != MAGIC_V2 or data[start + 2] != 0:
+        return None  # short, MAVLink 1 or junk, signed or an unknown incompatibility flag
+    end = start + HEADER_LEN + data[start + 1] + CRC_LEN
+    if end > n:
+        return None
+    extra = _CRC_EXTRA.get(frame_msgid(data, start))
+    if extra is None:
+        return None  # an id outside the dialect: pymavlink counts it (rx_unknown)
+    crc = _crc16(extra, _crc16(data[start + 1 : end - CRC_LEN]))
+    if crc != data[end - 2] | data[end - 1] << 8:
+        return None
+    return end
+
+
+def frame_msgid(data: bytes, start: int) -> int:
+    return data[start + 7] | data[start + 8] << 8 | data[start + 9] << 16
+
+
+class RawMessage:
+    """A checked frame of a type its reader does not decode: pymavlink's message methods that
+    routing uses (type, source, bytes), no fields."""
+
+    __slots__ = ("_buf", "_type")
+
+    def __init__(self, msg_type: str, buf: bytes) -> None:
+        self._type = msg_type
+        self._buf = buf
+
+    def get_type(self) -> str:
+        return self._type
+
+    def get_srcSystem(self) -> int:
+        return self._buf[5]
+
+    def get_srcComponent(self) -> int:
+        return self._buf[6]
+
+    def get_msgbuf(self) -> bytes:
+        return self._buf
