@@ -149,7 +149,7 @@ class Estimate:
 
 
 def _valid_cov(c: object) -> bool:
-    if not isinstance(c, np.ndarray) or c.shape != (2, 2) or not np.all(np.isfinite(c)):
+    if not isinstance(c, np.ndarray) or c.shape != (2, 2) or not np.isfinite(c).all():
         return False
     if abs(float(c[0, 1]) - float(c[1, 0])) > 1e-9 * (1.0 + float(np.abs(c).max())):
         return False
@@ -246,7 +246,7 @@ def gate_statistic(bank: ImmTrack | CtrvTrack, z: Vector, R: Matrix, gate: float
 
 
 def _finite(x: Vector, P: Matrix) -> bool:
-    return bool(np.all(np.isfinite(x)) and np.all(np.isfinite(P)))
+    return bool(np.isfinite(x).all() and np.isfinite(P).all())  # the methods: half np.all's cost
 
 
 class TargetEstimator:
@@ -423,7 +423,8 @@ class TargetEstimator:
         if slow and track.held_heading_rad is not None:
             heading = track.held_heading_rad
         # R_t = v/omega -> 0 with a stopped target would make the law's g equal omega_t
-        yaw_rate = 0.0 if slow else float(np.clip(xp[OMEGA], -p.max_yaw_rate_rad_s, p.max_yaw_rate_rad_s))
+        limit = p.max_yaw_rate_rad_s  # np.clip's value in floats: a tenth of its cost
+        yaw_rate = 0.0 if slow else min(max(float(xp[OMEGA]), -limit), limit)
         quality = track_quality(p, age_s, pos_sigma)
         target = TargetState(
             north=float(xp[0]),

@@ -26,6 +26,9 @@ N, E, VN, VE, OMEGA = 0, 1, 2, 3, 4  # Cartesian state indices
 PSI, V = 2, 3  # polar state indices (north, east, omega shared)
 
 _SERIES_BELOW = 1e-4  # |omega T| below which A, B use their Taylor series (no 0/0)
+_EYE5 = np.eye(5)  # copied where a Jacobian starts as the identity: np.eye costs 6 copies' time
+_CV_F = np.eye(5)
+_CV_F[OMEGA, OMEGA] = 0.0
 
 
 def wrap_angle(angle_rad: float) -> float:
@@ -49,7 +52,7 @@ def turn_terms(omega_rad_s: float, dt_s: float) -> tuple[float, float, float, fl
 
 def ct_transition(x: Vector, dt_s: float) -> tuple[Vector, Matrix]:
     """Coordinated turn on the Cartesian state: the predicted state and its Jacobian F."""
-    n, e, vn, ve, w = (float(v) for v in x)
+    n, e, vn, ve, w = x.tolist()  # Python floats, as float() of each
     A, B, dA, dB = turn_terms(w, dt_s)
     s, c = math.sin(w * dt_s), math.cos(w * dt_s)
     x1 = np.array([n + vn * A - ve * B, e + vn * B + ve * A, vn * c - ve * s, vn * s + ve * c, w])
@@ -67,9 +70,8 @@ def ct_transition(x: Vector, dt_s: float) -> tuple[Vector, Matrix]:
 
 def cv_transition_matrix(dt_s: float) -> Matrix:
     """Near-constant velocity on the Cartesian state; omega is forced to 0 (a straight-line mode)."""
-    F = np.eye(5)
+    F = _CV_F.copy()
     F[N, VN] = F[E, VE] = dt_s
-    F[OMEGA, OMEGA] = 0.0
     return F
 
 
@@ -129,7 +131,7 @@ def cartesian_to_polar(x: Vector, P: Matrix, max_heading_sigma_rad: float = math
     vn, ve = float(x[VN]), float(x[VE])
     v = math.hypot(vn, ve)
     v_j = max(v, 1e-6)
-    J = np.eye(5)
+    J = _EYE5.copy()
     J[PSI, VN], J[PSI, VE] = -ve / v_j**2, vn / v_j**2
     J[V, VN], J[V, VE] = vn / v_j, ve / v_j
     Pp = J @ P @ J.T
@@ -146,7 +148,7 @@ def polar_to_cartesian(x: Vector, P: Matrix) -> tuple[Vector, Matrix]:
     """[n, e, psi, v, omega] -> [n, e, vn, ve, omega] with the covariance through the Jacobian."""
     psi, v = float(x[PSI]), float(x[V])
     c, s = math.cos(psi), math.sin(psi)
-    J = np.eye(5)
+    J = _EYE5.copy()
     J[VN, PSI], J[VN, V] = -v * s, c
     J[VE, PSI], J[VE, V] = v * c, s
     return np.array([x[N], x[E], v * c, v * s, x[OMEGA]]), J @ P @ J.T
