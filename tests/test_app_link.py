@@ -22,6 +22,7 @@ from companion.config import load_config
 from companion.errors import UsageError
 from companion.evaluation.bounds import PAPER_CONFIG, paper_bounds
 from companion.evaluation.flight import Flight, fly
+from companion.mavlink import frames
 from companion.mavlink.decode import Decoder
 from companion.mavlink.link import MavlinkLink
 from companion.mavlink.url import Endpoint, parse_url
@@ -88,6 +89,59 @@ async def test_bad_bytes_and_mavlink1_are_counted_dropped_and_the_stream_goes_on
     assert got == ["ATTITUDE", "HEARTBEAT"]
     assert link.counters["rx_bad_data"] >= 2
     assert link.counters["rx_mavlink1"] == 1
+
+
+@pytest.mark.parametrize(
+    ("cls", "fields"),
+    [
+        (
+            mavlink2.MAVLink_set_position_target_local_ned_message,
+            (123456, 1, 1, 8, 0x05C7, 0.0, 0.0, 0.0, 1.5, -2.25, 0.1, 0.0, 0.0, 0.0, 0.0, 0.3),
+        ),
+        (mavlink2.MAVLink_set_position_target_local_ned_message, (0,) * 16),  # all trimmed but one
+        (mavlink2.MAVLink_named_value_float_message, (99, b"d_m", 12.5)),
+        (mavlink2.MAVLink_named_value_float_message, (99, b"ten_chars_", -1e-3)),
+        (mavlink2.MAVLink_gimbal_manager_set_pitchyaw_message, (1, 154, 7, 0, -0.4, 0.2, math.nan, math.nan)),
+    ],
+)
+def test_encoded_frames_are_pymavlinks_bytes(cls: type, fields: tuple[object, ...]) -> None:
+    encoder = frames.Encoder(cls)
+    for seq in (0, 200):
+        mav = mavlink2.MAVLink(None, 1, 191)
+        mav.seq = seq
+        assert encoder.frame(seq, 1, 191, fields) == cls(*fields).pack(mav)
+
+
+def test_checked_frames_are_the_ones_pymavlinks_parser_takes() -> None:
+    good = _pack(mavlink2.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0))
+    assert frames.checked_frame(good + good, 0) == len(good)
+    assert frames.checked_frame(good + good, len(good)) == 2 * len(good)
+    corrupt = bytearray(good)
+    corrupt[12] ^= 0xFF
+    unknown = bytearray(good)
+    unknown[7:10] = b"\xff\xff\x00"  # an id outside the dialect
+    flagged = bytearray(good)
+    flagged[2] = 0x02  # an incompatibility flag pymavlink refuses
+    v1 = _heartbeat().pack(mavlink2.MAVLink(None, 1, 1), force_mavlink1=True)  # type: ignore[attr-defined]
+    for bad in (bytes(corrupt), bytes(unknown), bytes(flagged), good[:-1], v1, b"\xfd"):
+        assert frames.checked_frame(bad, 0) is None
+
+
+def test_a_datagram_reads_as_pymavlinks_parser_reads_it_and_unread_types_stay_raw() -> None:
+    got: list[object] = []
+    url = parse_url("udpin://127.0.0.1:0")
+    link = MavlinkLink(url, 1, 191, lambda m, a: got.append(m), decode_types=frozenset({"ATTITUDE"}))
+    att = _pack(mavlink2.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0))
+    timesync = _pack(mavlink2.MAVLink_timesync_message(5, 6), 1, 7)
+    corrupt = bytearray(att)
+    corrupt[12] ^= 0xFF
+    link._on_data(att + timesync + bytes(corrupt) + att + att[:5], ("127.0.0.1", 1))
+    assert [m.get_type() for m in got] == ["ATTITUDE", "TIMESYNC", "ATTITUDE"]  # type: ignore[attr-defined]
+    assert got[0].pitch == pytest.approx(0.2)  # type: ignore[attr-defined]
+    raw = got[1]
+    assert isinstance(raw, frames.RawMessage)
+    assert (raw.get_srcSystem(), raw.get_srcComponent(), raw.get_msgbuf()) == (1, 7, timesync)
+    assert link.counters["rx_bad_data"] == 1 and link.counters["rx_messages"] == 3
 
 
 def test_non_finite_vehicle_state_never_leaves_the_decoder() -> None:

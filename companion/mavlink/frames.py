@@ -1,4 +1,5 @@
-"""MAVLink 2 frames read straight off a datagram, for the link's common case.
+"""MAVLink 2 frames read straight off a datagram and packed without pymavlink's objects, for
+the link's common cases.
 
 pymavlink's parser takes a datagram byte stream through ``parse_char`` and builds a message
 object for every frame, read or not: about 10-13 us a frame on this machine, a third of the
@@ -9,9 +10,17 @@ the id's CRC extra right); anything else is left to pymavlink's parser, so bad d
 counted and dropped exactly as before. A frame of a type the reader does not decode becomes a
 ``RawMessage``: its type, source and bytes, which is all that routing, counting, the tlog and
 MAVSDK's raw connection use.
+
+Sending, ``Encoder`` packs the few types the app sends every step or so (setpoints,
+NAMED_VALUE_FLOAT, gimbal pitch and yaw) byte for byte as pymavlink's ``pack`` does for an
+unsigned sender, without building a message object and its header object first (6 us instead
+of 20; tests/test_app_link.py compares the bytes).
 """
 
 from __future__ import annotations
+
+import struct
+from typing import Any
 
 import fastcrc
 
@@ -67,3 +76,26 @@ class RawMessage:
 
     def get_msgbuf(self) -> bytes:
         return self._buf
+
+
+class Encoder:
+    """Packs one message type (no numeric array fields) as pymavlink's ``pack`` does for an
+    unsigned MAVLink 2 sender: the payload in wire order with its trailing zeros trimmed (one
+    byte kept), the header, the CRC with the type's extra."""
+
+    def __init__(self, cls: Any) -> None:
+        wire: struct.Struct = cls.unpacker
+        if len(wire.unpack(bytes(wire.size))) != len(cls.fieldnames):
+            raise ValueError(f"{cls.msgname}: numeric array fields are not packed here")
+        self.message_type = cls  # pymavlink's class: what a signed link sends instead
+        self._payload = wire
+        self._order = tuple(cls.fieldnames.index(name) for name in cls.ordered_fieldnames)
+        self._msgid = struct.pack("<I", cls.id)[:3]
+        self._extra = bytes((cls.crc_extra,))
+
+    def frame(self, seq: int, sysid: int, compid: int, fields: tuple[Any, ...]) -> bytes:
+        """The frame of a message with these fields, in the order pymavlink's constructor takes."""
+        payload = self._payload.pack(*[fields[i] for i in self._order]).rstrip(b"\0") or b"\0"
+        head = bytes((MAGIC_V2, len(payload), 0, 0, seq, sysid, compid)) + self._msgid + payload
+        crc = _crc16(self._extra, _crc16(head[1:]))
+        return head + crc.to_bytes(CRC_LEN, "little")

@@ -115,6 +115,19 @@ class MavlinkLink:
         """Pack and send one message (pymavlink's MAVLink_*_message) to the peer."""
         self.mav.send(msg)
 
+    def send_fields(self, encoder: frames.Encoder, *fields: Any) -> None:
+        """One message of the encoder's type, its fields in pymavlink's constructor order: the
+        bytes pymavlink would send, packed by the encoder (signed links: by pymavlink)."""
+        mav = self.mav
+        if mav.signing.sign_outgoing:
+            self.send(encoder.message_type(*fields))
+            return
+        buf = encoder.frame(mav.seq, mav.srcSystem, mav.srcComponent, fields)
+        self._write(buf)
+        mav.seq = (mav.seq + 1) % 256  # the sequence and counts as pymavlink's send keeps them
+        mav.total_packets_sent += 1
+        mav.total_bytes_sent += len(buf)
+
     def send_bytes(self, buf: bytes) -> None:
         """Already packed MAVLink (MAVSDK's output through its raw:// connection) to the peer."""
         self._write(buf)

@@ -22,6 +22,7 @@ from companion.clocks import Clock
 from companion.config import Config
 from companion.mavlink.backend import LinkBackend, OnEvent
 from companion.mavlink.flavours import MAV_CMD_DO_SET_MODE, Flavour
+from companion.mavlink.frames import Encoder
 from companion.mavlink.wire import (
     GIMBAL_MANAGER_INFORMATION_ID,
     GIMBAL_POINT_FLAGS,
@@ -41,6 +42,10 @@ MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_NAV_TAKEOFF = 22
 MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE = 1001
 PARAM_TYPE_REAL32 = 9  # MAV_PARAM_TYPE_REAL32
+# The messages sent every step or so, packed without pymavlink's objects (frames.Encoder).
+_SETPOINT = Encoder(mavlink2.MAVLink_set_position_target_local_ned_message)
+_NAMED_VALUE = Encoder(mavlink2.MAVLink_named_value_float_message)
+_GIMBAL_POINT = Encoder(mavlink2.MAVLink_gimbal_manager_set_pitchyaw_message)
 
 
 def stream_intervals(cfg: Config) -> dict[int, float]:
@@ -186,25 +191,24 @@ class PymavlinkBackend(LinkBackend):
 
     def send_setpoint(self, sp: Setpoint) -> None:
         vc = self.cfg.vehicle
-        self.vehicle.send(
-            mavlink2.MAVLink_set_position_target_local_ned_message(
-                sp.time_boot_ms & 0xFFFFFFFF,
-                vc.sysid,
-                vc.compid,
-                MAV_FRAME_BODY_NED,
-                TYPE_MASK_VEL_YAWRATE,
-                0.0,
-                0.0,
-                0.0,
-                sp.vx,
-                sp.vy,
-                sp.vz,
-                0.0,
-                0.0,
-                0.0,
-                0.0,
-                sp.yaw_rate,
-            )
+        self.vehicle.send_fields(
+            _SETPOINT,
+            sp.time_boot_ms & 0xFFFFFFFF,
+            vc.sysid,
+            vc.compid,
+            MAV_FRAME_BODY_NED,
+            TYPE_MASK_VEL_YAWRATE,
+            0.0,
+            0.0,
+            0.0,
+            sp.vx,
+            sp.vy,
+            sp.vz,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            sp.yaw_rate,
         )
 
     def statustext(self, text: str, severity: int) -> None:
@@ -213,21 +217,11 @@ class PymavlinkBackend(LinkBackend):
 
     def named_values(self, nv: NamedValues) -> None:
         for name, value in nv.values:
-            self.vehicle.send(
-                mavlink2.MAVLink_named_value_float_message(nv.time_boot_ms & 0xFFFFFFFF, name.encode(), value)
-            )
+            self.vehicle.send_fields(_NAMED_VALUE, nv.time_boot_ms & 0xFFFFFFFF, name.encode(), value)
 
     def gimbal_point(self, gp: GimbalPoint) -> None:
         vc = self.cfg.vehicle
-        self.vehicle.send(
-            mavlink2.MAVLink_gimbal_manager_set_pitchyaw_message(
-                vc.sysid,
-                self.gimbal_compid,
-                GIMBAL_POINT_FLAGS,
-                0,
-                gp.pitch_rad,
-                gp.yaw_rad,
-                math.nan,
-                math.nan,
-            )
-        )
+        self.vehicle.send_fields(
+            _GIMBAL_POINT, vc.sysid, self.gimbal_compid, GIMBAL_POINT_FLAGS, 0, gp.pitch_rad, gp.yaw_rad,
+            math.nan, math.nan,
+        )  # fmt: skip
