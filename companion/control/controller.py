@@ -109,7 +109,7 @@ def check_finite(own: OwnMotion, target: TargetState, dt_s: float) -> None:
     """ValueError if any input is not finite or dt_s <= 0: bad data never reaches a law."""
     values = (own.north, own.east, own.yaw, own.vn, own.ve, dt_s)
     values += (target.north, target.east, target.heading, target.speed, target.yaw_rate)
-    if not all(math.isfinite(v) for v in values) or dt_s <= 0.0:
+    if not all(map(math.isfinite, values)) or dt_s <= 0.0:
         raise ValueError(f"non-finite controller input: own={own}, target={target}, dt_s={dt_s}")
 
 

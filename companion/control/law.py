@@ -132,7 +132,7 @@ def compute(own: OwnState, target: TargetState, p: LawParams) -> LawOutput:
         target.speed,
         target.yaw_rate,
     )
-    if not all(math.isfinite(v) for v in values):
+    if not all(map(math.isfinite, values)):
         raise ValueError(f"non-finite law input: own={own}, target={target}")
     dn = target.north - own.north
     de = target.east - own.east

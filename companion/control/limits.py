@@ -184,7 +184,7 @@ def apply(
     its horizontal distance; approach (None: none) the approach envelope.
     """
     values = (cmd.vx, cmd.vy, cmd.yaw_rate)
-    if not all(math.isfinite(v) for v in values):
+    if not all(map(math.isfinite, values)):
         cmd = prev if prev is not None else ZERO
     vx, vy = _scale_to(cmd.vx, cmd.vy, p.max_speed_m_s)
     r = _clamp(cmd.yaw_rate, p.max_yaw_rate_rad_s)
@@ -212,6 +212,6 @@ def apply(
         if toward > 0.0:
             vx, vy = vx - toward * ux, vy - toward * uy
 
-    if not all(math.isfinite(v) for v in (vx, vy, r)):
+    if not all(map(math.isfinite, (vx, vy, r))):
         return ZERO
     return Command(vx, vy, r)

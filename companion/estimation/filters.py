@@ -38,7 +38,7 @@ from companion.estimation.motion_models import (
     Vector,
     cartesian_process_noise,
     cartesian_to_polar,
-    ct_transition,
+    ct_transition_lists,
     ctrv_process_noise,
     ctrv_transition,
     cv_transition_matrix,
@@ -188,14 +188,16 @@ class ImmTrack:
         if self._mixed is None or self._mixed[0] is not posterior:
             self._mixed = (posterior, *self._mixed_starts())
         _, x0, P0 = self._mixed
-        xs = np.empty_like(x0)
-        Fs = np.empty_like(P0)
-        Fs[0] = cv_transition_matrix(dt_s)  # CvFilter: x = F x, omega forced to 0
-        xs[0] = Fs[0] @ x0[0]
+        F_cv = cv_transition_matrix(dt_s)  # CvFilter: x = F x, omega forced to 0
+        rows: list[Vector | list[float]] = [F_cv @ x0[0]]
+        jacobians: list[Matrix | list[list[float]]] = [F_cv]
         limit = self.noise.max_yaw_rate_rad_s
-        for j in range(1, xs.shape[0]):  # CtFilter: the exact arc and its Jacobian
-            xs[j], Fs[j] = ct_transition(x0[j], dt_s)
-        xs[1:, OMEGA] = np.minimum(np.maximum(xs[1:, OMEGA], -limit), limit)
+        for x in x0[1:].tolist():  # CtFilter: the exact arc and its Jacobian, in floats
+            x1, F = ct_transition_lists(x, dt_s)
+            x1[OMEGA] = min(max(x1[OMEGA], -limit), limit)
+            rows.append(x1)
+            jacobians.append(F)
+        xs, Fs = np.array(rows), np.array(jacobians)  # one array each, not one per mode
         Q = self._process_noise(dt_s)
         self.xs = xs
         self.Ps = _symmetric_stack(Fs @ P0 @ Fs.transpose(0, 2, 1) + Q)

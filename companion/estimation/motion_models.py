@@ -52,19 +52,23 @@ def turn_terms(omega_rad_s: float, dt_s: float) -> tuple[float, float, float, fl
 
 def ct_transition(x: Vector, dt_s: float) -> tuple[Vector, Matrix]:
     """Coordinated turn on the Cartesian state: the predicted state and its Jacobian F."""
-    n, e, vn, ve, w = x.tolist()  # Python floats, as float() of each
+    x1, F = ct_transition_lists(x.tolist(), dt_s)
+    return np.array(x1), np.array(F)
+
+
+def ct_transition_lists(x: list[float], dt_s: float) -> tuple[list[float], list[list[float]]]:
+    """ct_transition in Python floats, for a caller that stacks several into one array."""
+    n, e, vn, ve, w = x
     A, B, dA, dB = turn_terms(w, dt_s)
     s, c = math.sin(w * dt_s), math.cos(w * dt_s)
-    x1 = np.array([n + vn * A - ve * B, e + vn * B + ve * A, vn * c - ve * s, vn * s + ve * c, w])
-    F = np.array(
-        [
-            [1.0, 0.0, A, -B, vn * dA - ve * dB],
-            [0.0, 1.0, B, A, vn * dB + ve * dA],
-            [0.0, 0.0, c, -s, -dt_s * (vn * s + ve * c)],
-            [0.0, 0.0, s, c, dt_s * (vn * c - ve * s)],
-            [0.0, 0.0, 0.0, 0.0, 1.0],
-        ]
-    )
+    x1 = [n + vn * A - ve * B, e + vn * B + ve * A, vn * c - ve * s, vn * s + ve * c, w]
+    F = [
+        [1.0, 0.0, A, -B, vn * dA - ve * dB],
+        [0.0, 1.0, B, A, vn * dB + ve * dA],
+        [0.0, 0.0, c, -s, -dt_s * (vn * s + ve * c)],
+        [0.0, 0.0, s, c, dt_s * (vn * c - ve * s)],
+        [0.0, 0.0, 0.0, 0.0, 1.0],
+    ]
     return x1, F
 
 
