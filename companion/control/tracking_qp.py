@@ -386,7 +386,7 @@ class TrackingQp:
         self._jerk_capped = math.isfinite(loop.max_jerk_m_s3)
         self._w_u, self._w_r = pp.accel_weight / self.dt_s, pp.yaw_accel_weight / self.dt_s
         self._assemble()
-        self.reset()
+        self._setup_solver()
 
     def retune(self, law_params: law.LawParams) -> None:
         """A new R or R_max: the band's rows in the constant bounds (_soft_rows) and the aim in
@@ -399,6 +399,7 @@ class TrackingQp:
         self._q0 = self._cost_vector()
         band_out_m = law_params.R + law_params.R_max
         self._view_uncapped_from_m = band_out_m + VIEW_UNCAPPED_S * self.limit_params.max_speed_m_s
+        self._fresh = False  # set up with the old constant cost and bounds: reset() sets up again
 
     # ---- the constraint groups, one block per term -------------------------------------------
 
@@ -673,10 +674,14 @@ class TrackingQp:
             rho=_RHO,
             check_termination=25,
         )
+        self._fresh = True  # as set up: nothing solved, nothing retuned since
 
     def reset(self) -> None:
-        """Forget the solver's state: its warm start and adapted rho (engage, after a fall-back)."""
-        self._setup_solver()
+        """Forget the solver's state: its warm start and adapted rho (engage, after a fall-back).
+        A solver still as set up is kept: a new one would be the same (falling back step after
+        step, the setup was a third of the law's time)."""
+        if not self._fresh:
+            self._setup_solver()
 
     def _view_band(self, car: CarPrediction, los: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The band [R, R + R_max] per node, narrowed to where the fixed camera sees the car while
@@ -726,6 +731,7 @@ class TrackingQp:
             self._apply_view(car, lin, lo, hi, q)
         z_ref = self._reference_point(ref, lin)
         Az = self.A @ z_ref
+        self._fresh = False
         self._solver.update(q=q + self.P @ z_ref, l=lo - Az, u=hi - Az, Ax=Ax, Ax_idx=self._changing)
         self._solver.warm_start(x=np.zeros(self.lay.n))
         return self._plan(self._solver.solve(raise_error=False), z_ref)
