@@ -13,6 +13,7 @@ dropped, so this is the sum of the parts, not their correlated total).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -37,6 +38,17 @@ class CarPrediction:
     sigma_m: np.ndarray
 
 
+@functools.lru_cache(maxsize=8)
+def _fine_grid(t_max_s: float, nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """The times a fading turn is integrated at (8 per node) and their steps, read-only: the
+    law asks for the same horizon every step."""
+    fine = np.linspace(0.0, t_max_s, 8 * nodes + 1)
+    step = np.diff(fine)
+    fine.setflags(write=False)
+    step.setflags(write=False)
+    return fine, step
+
+
 def predict_car(
     target: TargetState, cov: np.ndarray | None, t_s: np.ndarray, turn_decay_s: float = math.inf
 ) -> CarPrediction:
@@ -45,9 +57,8 @@ def predict_car(
     t = np.asarray(t_s, dtype=float)
     v, psi, omega = target.speed, target.heading, target.yaw_rate
     if math.isfinite(turn_decay_s):
-        fine = np.linspace(0.0, float(t.max(initial=0.0)), 8 * len(t) + 1)
+        fine, step = _fine_grid(float(t.max(initial=0.0)), len(t))
         course_fine = psi + omega * turn_decay_s * (1.0 - np.exp(-fine / turn_decay_s))
-        step = np.diff(fine)
         cn, ce = np.cos(course_fine), np.sin(course_fine)
         north_fine = np.concatenate(([0.0], np.cumsum(0.5 * (cn[1:] + cn[:-1]) * step))) * v
         east_fine = np.concatenate(([0.0], np.cumsum(0.5 * (ce[1:] + ce[:-1]) * step))) * v
