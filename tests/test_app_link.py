@@ -8,10 +8,12 @@ import math
 import os
 import random
 import socket
+import struct
 from pathlib import Path
 
 os.environ["MAVLINK20"] = "1"
 
+import fastcrc
 import pytest
 from flights import SUDDEN_TURN, expect_paper_bounds
 from mavlink_peer import free_udp_port
@@ -23,7 +25,7 @@ from companion.errors import UsageError
 from companion.evaluation.bounds import PAPER_CONFIG, paper_bounds
 from companion.evaluation.flight import Flight, fly
 from companion.mavlink import frames
-from companion.mavlink.decode import Decoder
+from companion.mavlink.decode import DECODED_TYPES, Decoder
 from companion.mavlink.link import MavlinkLink
 from companion.mavlink.url import Endpoint, parse_url
 from sim_bridge.scenario import load_scenario
@@ -125,6 +127,34 @@ def test_checked_frames_are_the_ones_pymavlinks_parser_takes() -> None:
     v1 = _heartbeat().pack(mavlink2.MAVLink(None, 1, 1), force_mavlink1=True)  # type: ignore[attr-defined]
     for bad in (bytes(corrupt), bytes(unknown), bytes(flagged), good[:-1], v1, b"\xfd"):
         assert frames.checked_frame(bad, 0) is None
+
+
+def _frame(cls: type, payload: bytes, seq: int = 7) -> bytes:
+    """A MAVLink 2 frame of cls with this payload and its right CRC."""
+    head = bytes((0xFD, len(payload), 0, 0, seq, 1, 1)) + struct.pack("<I", cls.id)[:3]  # type: ignore[attr-defined]
+    crc = fastcrc.crc16.mcrf4xx(bytes((cls.crc_extra,)), fastcrc.crc16.mcrf4xx(head[1:] + payload))  # type: ignore[attr-defined]
+    return head + payload + crc.to_bytes(2, "little")
+
+
+@pytest.mark.parametrize("name", sorted(DECODED_TYPES | {"NAMED_VALUE_FLOAT"}))
+def test_fast_decoded_frames_are_pymavlinks_messages(name: str) -> None:
+    cls = next(c for c in mavlink2.mavlink_map.values() if c.msgname == name)
+    fast = frames.FrameDecoder()
+    rng = random.Random(name)
+    size = cls.unpacker.size
+    for payload in (rng.randbytes(size), rng.randbytes(size // 2), b"\0"):
+        buf = _frame(cls, payload)
+        want = mavlink2.MAVLink(None).decode(bytearray(buf))
+        got = fast.decode(cls.id, buf)
+        if got is None:  # a type with numeric arrays: pymavlink's decode
+            assert len(cls.unpacker.unpack(bytes(size))) != len(cls.fieldnames)
+            return
+        assert type(got) is type(want)
+        names = cls.fieldnames
+        assert repr([getattr(got, f) for f in names]) == repr([getattr(want, f) for f in names])  # NaN too
+        for attr in ("_msgbuf", "_payload", "_crc", "_signed", "_link_id", "_fieldnames", "_type"):
+            assert getattr(got, attr) == getattr(want, attr), attr
+        assert vars(got._header) == vars(want._header)
 
 
 def test_a_datagram_reads_as_pymavlinks_parser_reads_it_and_unread_types_stay_raw() -> None:

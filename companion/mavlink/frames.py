@@ -11,6 +11,11 @@ counted and dropped exactly as before. A frame of a type the reader does not dec
 ``RawMessage``: its type, source and bytes, which is all that routing, counting, the tlog and
 MAVSDK's raw connection use.
 
+A checked frame of a decoded type without numeric arrays becomes pymavlink's own message
+class through ``FrameDecoder``: the payload unpacked and the object built as pymavlink's
+``decode`` builds it, without its header checks (done) and its second CRC (3.5 us instead of
+7.5; the test compares every attribute).
+
 Sending, ``Encoder`` packs the few types the app sends every step or so (setpoints,
 NAMED_VALUE_FLOAT, gimbal pitch and yaw) byte for byte as pymavlink's ``pack`` does for an
 unsigned sender, without building a message object and its header object first (6 us instead
@@ -99,3 +104,36 @@ class Encoder:
         head = bytes((MAGIC_V2, len(payload), 0, 0, seq, sysid, compid)) + self._msgid + payload
         crc = _crc16(self._extra, _crc16(head[1:]))
         return head + crc.to_bytes(CRC_LEN, "little")
+
+
+class FrameDecoder:
+    """pymavlink's message for a checked frame (``checked_frame``) of a type without numeric
+    arrays, built as its ``decode`` builds it; None for the other types (pymavlink's then)."""
+
+    def __init__(self) -> None:
+        self._layouts: dict[int, tuple[Any, struct.Struct, tuple[int, ...], bool]] = {}
+        for mid, cls in mavlink2.mavlink_map.items():
+            wire: struct.Struct = cls.unpacker
+            if len(wire.unpack(bytes(wire.size))) == len(cls.fieldnames):
+                has_text = "s" in wire.format
+                self._layouts[mid] = (cls, wire, tuple(cls.orders), has_text)
+
+    def decode(self, msgid: int, frame: bytes) -> Any:
+        layout = self._layouts.get(msgid)
+        if layout is None:
+            return None
+        cls, wire, order, has_text = layout
+        buf = bytearray(frame)
+        payload = buf[HEADER_LEN:-CRC_LEN]
+        if len(payload) < wire.size:
+            payload.extend(bytes(wire.size - len(payload)))  # MAVLink 2 trims trailing zeros
+        values = wire.unpack(payload[: wire.size])
+        fields = [values[i] for i in order]
+        if has_text:
+            fields = [v.rstrip(b"\0") if isinstance(v, bytes) else v for v in fields]
+        msg = cls(*fields)
+        msg._msgbuf = buf
+        msg._payload = buf[6:-CRC_LEN]  # pymavlink's own slice
+        msg._crc = buf[-2] | buf[-1] << 8
+        msg._header = mavlink2.MAVLink_header(msgid, 0, buf[3], buf[1], buf[4], buf[5], buf[6])
+        return msg

@@ -82,6 +82,7 @@ class MavlinkLink:
             mid for mid, name in frames.TYPE_NAMES.items() if decode_types is None or name in decode_types
         )
         self._frame_decoder = make_parser()  # its decode() only: no buffer, no signing state
+        self._fast_decoder = frames.FrameDecoder()
         self._datagrams = endpoint.kind in ("udpin", "udpout")
         self.transport: Transport | None = None
         self.closed = False
@@ -190,7 +191,8 @@ class MavlinkLink:
         if msgid not in self._decode_ids:
             return frames.RawMessage(frames.TYPE_NAMES[msgid], buf)
         try:
-            return self._frame_decoder.decode(bytearray(buf))
+            msg = self._fast_decoder.decode(msgid, buf)
+            return msg if msg is not None else self._frame_decoder.decode(bytearray(buf))
         except mavlink2.MAVError:
             return None
 
