@@ -56,13 +56,15 @@ from sim_bridge.scenario import find_scenario
 # (owner, function, what it is): the app's receive path holds the whole app step
 PARTS: tuple[tuple[Any, str, str], ...] = (
     (link.MavlinkLink, "_on_data", "app: a datagram received, all it leads to"),
+    (link.MavlinkLink, "_frame_message", "app: checked frame to message"),
     (decode.Decoder, "decode", "app: MAVLink message to event"),
     (intake.DetectionIntake, "on_detection", "app: detection intake (estimate, update)"),
     (tracker.Tracker, "_step", "app: control step (estimate, law, limits)"),
     (estimator.TargetEstimator, "estimate", "app: estimator.estimate"),
     (estimator.TargetEstimator, "update", "app: estimator.update"),
     (control_step.ControlStep, "_law", "app: the law's step"),
-    (link.MavlinkLink, "send", "app: pack and send"),
+    (link.MavlinkLink, "send", "app: pack and send (pymavlink)"),
+    (link.MavlinkLink, "send_fields", "app: pack and send (frames.Encoder)"),
     (tlog.TlogWriter, "write", "app: tlog"),
     (server.Plant, "_emit", "plant: streams built, packed, sent"),
     (server.Plant, "_build", "plant: a stream's messages built"),
