@@ -27,6 +27,7 @@ MAVLINK2_MAGIC = 0xFD
 MAX_SOURCES = 32  # parsers kept per link; a flood of new addresses cannot exhaust memory
 
 OnMessage = Callable[[Any, Address], None]
+_FAST_DECODER = frames.FrameDecoder()  # its table of the dialect's layouts, made once
 
 log = logging.getLogger("companion")
 
@@ -82,7 +83,6 @@ class MavlinkLink:
             mid for mid, name in frames.TYPE_NAMES.items() if decode_types is None or name in decode_types
         )
         self._frame_decoder = make_parser()  # its decode() only: no buffer, no signing state
-        self._fast_decoder = frames.FrameDecoder()
         self._datagrams = endpoint.kind in ("udpin", "udpout")
         self.transport: Transport | None = None
         self.closed = False
@@ -191,7 +191,7 @@ class MavlinkLink:
         if msgid not in self._decode_ids:
             return frames.RawMessage(frames.TYPE_NAMES[msgid], buf)
         try:
-            msg = self._fast_decoder.decode(msgid, buf)
+            msg = _FAST_DECODER.decode(msgid, buf)
             return msg if msg is not None else self._frame_decoder.decode(bytearray(buf))
         except mavlink2.MAVError:
             return None
