@@ -8,10 +8,12 @@ import math
 import os
 import random
 import socket
+import struct
 from pathlib import Path
 
 os.environ["MAVLINK20"] = "1"
 
+import fastcrc
 import pytest
 from flights import SUDDEN_TURN, expect_paper_bounds
 from mavlink_peer import free_udp_port
@@ -22,7 +24,8 @@ from companion.config import load_config
 from companion.errors import UsageError
 from companion.evaluation.bounds import PAPER_CONFIG, paper_bounds
 from companion.evaluation.flight import Flight, fly
-from companion.mavlink.decode import Decoder
+from companion.mavlink import frames
+from companion.mavlink.decode import DECODED_TYPES, Decoder
 from companion.mavlink.link import MavlinkLink
 from companion.mavlink.url import Endpoint, parse_url
 from sim_bridge.scenario import load_scenario
@@ -88,6 +91,87 @@ async def test_bad_bytes_and_mavlink1_are_counted_dropped_and_the_stream_goes_on
     assert got == ["ATTITUDE", "HEARTBEAT"]
     assert link.counters["rx_bad_data"] >= 2
     assert link.counters["rx_mavlink1"] == 1
+
+
+@pytest.mark.parametrize(
+    ("cls", "fields"),
+    [
+        (
+            mavlink2.MAVLink_set_position_target_local_ned_message,
+            (123456, 1, 1, 8, 0x05C7, 0.0, 0.0, 0.0, 1.5, -2.25, 0.1, 0.0, 0.0, 0.0, 0.0, 0.3),
+        ),
+        (mavlink2.MAVLink_set_position_target_local_ned_message, (0,) * 16),  # all trimmed but one
+        (mavlink2.MAVLink_named_value_float_message, (99, b"d_m", 12.5)),
+        (mavlink2.MAVLink_named_value_float_message, (99, b"ten_chars_", -1e-3)),
+        (mavlink2.MAVLink_gimbal_manager_set_pitchyaw_message, (1, 154, 7, 0, -0.4, 0.2, math.nan, math.nan)),
+    ],
+)
+def test_encoded_frames_are_pymavlinks_bytes(cls: type, fields: tuple[object, ...]) -> None:
+    encoder = frames.Encoder(cls)
+    for seq in (0, 200):
+        mav = mavlink2.MAVLink(None, 1, 191)
+        mav.seq = seq
+        assert encoder.frame(seq, 1, 191, fields) == cls(*fields).pack(mav)
+
+
+def test_checked_frames_are_the_ones_pymavlinks_parser_takes() -> None:
+    good = _pack(mavlink2.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0))
+    assert frames.checked_frame(good + good, 0) == len(good)
+    assert frames.checked_frame(good + good, len(good)) == 2 * len(good)
+    corrupt = bytearray(good)
+    corrupt[12] ^= 0xFF
+    unknown = bytearray(good)
+    unknown[7:10] = b"\xff\xff\x00"  # an id outside the dialect
+    flagged = bytearray(good)
+    flagged[2] = 0x02  # an incompatibility flag pymavlink refuses
+    v1 = _heartbeat().pack(mavlink2.MAVLink(None, 1, 1), force_mavlink1=True)  # type: ignore[attr-defined]
+    for bad in (bytes(corrupt), bytes(unknown), bytes(flagged), good[:-1], v1, b"\xfd"):
+        assert frames.checked_frame(bad, 0) is None
+
+
+def _frame(cls: type, payload: bytes, seq: int = 7) -> bytes:
+    """A MAVLink 2 frame of cls with this payload and its right CRC."""
+    head = bytes((0xFD, len(payload), 0, 0, seq, 1, 1)) + struct.pack("<I", cls.id)[:3]  # type: ignore[attr-defined]
+    crc = fastcrc.crc16.mcrf4xx(bytes((cls.crc_extra,)), fastcrc.crc16.mcrf4xx(head[1:] + payload))  # type: ignore[attr-defined]
+    return head + payload + crc.to_bytes(2, "little")
+
+
+@pytest.mark.parametrize("name", sorted(DECODED_TYPES | {"NAMED_VALUE_FLOAT"}))
+def test_fast_decoded_frames_are_pymavlinks_messages(name: str) -> None:
+    cls = next(c for c in mavlink2.mavlink_map.values() if c.msgname == name)
+    fast = frames.FrameDecoder()
+    rng = random.Random(name)
+    size = cls.unpacker.size
+    for payload in (rng.randbytes(size), rng.randbytes(size // 2), b"\0"):
+        buf = _frame(cls, payload)
+        want = mavlink2.MAVLink(None).decode(bytearray(buf))
+        got = fast.decode(cls.id, buf)
+        if got is None:  # a type with numeric arrays: pymavlink's decode
+            assert len(cls.unpacker.unpack(bytes(size))) != len(cls.fieldnames)
+            return
+        assert type(got) is type(want)
+        names = cls.fieldnames
+        assert repr([getattr(got, f) for f in names]) == repr([getattr(want, f) for f in names])  # NaN too
+        for attr in ("_msgbuf", "_payload", "_crc", "_signed", "_link_id", "_fieldnames", "_type"):
+            assert getattr(got, attr) == getattr(want, attr), attr
+        assert vars(got._header) == vars(want._header)
+
+
+def test_a_datagram_reads_as_pymavlinks_parser_reads_it_and_unread_types_stay_raw() -> None:
+    got: list[object] = []
+    url = parse_url("udpin://127.0.0.1:0")
+    link = MavlinkLink(url, 1, 191, lambda m, a: got.append(m), decode_types=frozenset({"ATTITUDE"}))
+    att = _pack(mavlink2.MAVLink_attitude_message(1, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0))
+    timesync = _pack(mavlink2.MAVLink_timesync_message(5, 6), 1, 7)
+    corrupt = bytearray(att)
+    corrupt[12] ^= 0xFF
+    link._on_data(att + timesync + bytes(corrupt) + att + att[:5], ("127.0.0.1", 1))
+    assert [m.get_type() for m in got] == ["ATTITUDE", "TIMESYNC", "ATTITUDE"]  # type: ignore[attr-defined]
+    assert got[0].pitch == pytest.approx(0.2)  # type: ignore[attr-defined]
+    raw = got[1]
+    assert isinstance(raw, frames.RawMessage)
+    assert (raw.get_srcSystem(), raw.get_srcComponent(), raw.get_msgbuf()) == (1, 7, timesync)
+    assert link.counters["rx_bad_data"] == 1 and link.counters["rx_messages"] == 3
 
 
 def test_non_finite_vehicle_state_never_leaves_the_decoder() -> None:
