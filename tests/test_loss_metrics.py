@@ -235,7 +235,9 @@ def test_a_car_that_stops_under_cover_and_drives_back_is_found_by_search_and_los
     that holds after COAST, 24 m on with its nose ahead, never sees it again. Over MAVLink the
     app itself flies it."""
     path = str(SUITE / "stop-under-cover.toml")
-    specs = [RunSpec(path, "predictive", 5.0, 0, "estimator", plant, autopilot, search=s) for s in (True, False)]
+    specs = [
+        RunSpec(path, "predictive", 5.0, 0, "estimator", plant, autopilot, search=s) for s in (True, False)
+    ]
     held, searched = sorted(evaluation.run_all(specs, jobs=2), key=lambda r: r.spec.search)
     assert searched.losses == searched.losses_reacquired == 1 and not searched.ends_lost
     assert max(searched.reacquire_s) < 3.0 and searched.loss_d_max_m < 40.0
