@@ -3,6 +3,7 @@
 - `MavClient`: a small asyncio pymavlink peer (UDP or TCP) that keeps every message it got;
   `of(type, compid)`: the predicate its wait_for takes.
 - `px4_plant`: a started PX4-flavoured plant on the sudden turn, sending to a client's port.
+- `mavsdk_on_plant`: a running plant and MAVSDK, as a ground station, connected to it.
 - `free_udp_port`: a UDP port on 127.0.0.1 that is free just now.
 - `SCENARIO`, `TLOG_PX4`: the scenario px4_plant flies; the recorded PX4 SITL offboard flight.
 - `BODY_VEL_YAWRATE`: the SET_POSITION_TARGET_LOCAL_NED type mask for body velocity + yaw rate.
@@ -17,14 +18,16 @@ import os
 import socket
 import struct
 import time
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
+from contextlib import asynccontextmanager
 from pathlib import Path
 from typing import Any
 
 os.environ["MAVLINK20"] = "1"
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, System
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from sim_bridge import Plant, PlantConfig, load_scenario
+from sim_bridge import Plant, PlantConfig, Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "sim_bridge" / "data" / "sudden-turn.toml"
@@ -175,6 +178,25 @@ async def px4_plant(client_port: int, **kw: Any) -> Plant:
     plant = Plant(load_scenario(SCENARIO), cfg)
     await plant.start()
     return plant
+
+
+@asynccontextmanager
+async def mavsdk_on_plant(scenario: Scenario, **cfg: Any) -> AsyncIterator[tuple[Plant, System]]:
+    """The plant (PlantConfig's keywords) running on a free port, and the autopilot MAVSDK found
+    there as a ground station; the plant stopped at the end."""
+    port = free_udp_port()
+    plant = Plant(scenario, PlantConfig(listen="udp:127.0.0.1:0", out=(f"127.0.0.1:{port}",), **cfg))
+    await plant.start()
+    run = asyncio.create_task(plant.run_until_done())
+    try:
+        async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as ms:
+            await ms.add_any_connection(f"udpin://127.0.0.1:{port}")
+            system = await ms.first_autopilot(10.0)
+            assert system is not None
+            yield plant, system
+    finally:
+        run.cancel()
+        await plant.stop()
 
 
 def forge_newer(genuine: bytes, ahead: int = ONE_HOUR) -> bytes:

@@ -11,8 +11,7 @@ from dataclasses import replace
 from typing import Any
 
 import pytest
-from mavlink_peer import SCENARIO, MavClient, free_udp_port, mavlink, of
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavlink_peer import SCENARIO, MavClient, mavlink, mavsdk_on_plant, of
 from mavsdk.asyncio.plugins.param import ParamAsync
 
 from sim_bridge import Plant, PlantConfig, load_scenario
@@ -131,22 +130,8 @@ async def test_parameters_are_read_by_name_and_by_index_and_an_unknown_name_gets
 
 
 async def test_mavsdks_param_plugin_reads_the_px4_plants_limits() -> None:
-    port = free_udp_port()
-    cfg = PlantConfig(autopilot="px4", listen="udp:127.0.0.1:0", out=(f"127.0.0.1:{port}",), speedup=4.0)
-    plant = Plant(scenario(max_accel=3.0), cfg)
-    await plant.start()
-    run = asyncio.create_task(plant.run_until_done())
-    try:
-        async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as ms:
-            await ms.add_any_connection(f"udpin://127.0.0.1:{port}")
-            system = await ms.first_autopilot(10.0)
-            assert system is not None
-            param = ParamAsync(system)
-            assert await param.get_param_float("MPC_XY_VEL_MAX") == pytest.approx(
-                plant.params["MPC_XY_VEL_MAX"]
-            )
-            tilt = await param.get_param_float("MPC_TILTMAX_AIR")
-            assert math.tan(math.radians(tilt)) * 9.80665 == pytest.approx(3.0, rel=1e-5)
-    finally:
-        run.cancel()
-        await plant.stop()
+    async with mavsdk_on_plant(scenario(max_accel=3.0), autopilot="px4", speedup=4.0) as (plant, system):
+        param = ParamAsync(system)
+        assert await param.get_param_float("MPC_XY_VEL_MAX") == pytest.approx(plant.params["MPC_XY_VEL_MAX"])
+        tilt = await param.get_param_float("MPC_TILTMAX_AIR")
+        assert math.tan(math.radians(tilt)) * 9.80665 == pytest.approx(3.0, rel=1e-5)

@@ -47,13 +47,13 @@ from companion.clocks import Clock
 from companion.config import Config
 from companion.mavlink.backend import LinkBackend, OnEvent
 from companion.mavlink.flavours import MAV_CMD_DO_SET_MODE, Flavour
-from companion.mavlink.pymavlink_backend import MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE
 from companion.mavlink.wire import (
     GIMBAL_MANAGER_INFORMATION_ID,
     GIMBAL_POINT_FLAGS,
     MAV_CMD_REQUEST_MESSAGE,
     RESULT_NAMES,
     camera_command,
+    gimbal_take_command,
 )
 
 DISCOVERY_TIMEOUT_S = 3600.0  # WAIT_VEHICLE shows the wait; the user stops it with Ctrl-C
@@ -212,9 +212,7 @@ class MavsdkBackend(LinkBackend):
 
     async def gimbal_take(self) -> tuple[bool, str]:
         vc = self.cfg.vehicle
-        return await self._command_long(
-            MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, (vc.own_sysid, vc.own_compid, -1, -1, 0, 0, 0)
-        )
+        return await self._command_long(*gimbal_take_command(vc.own_sysid, vc.own_compid))
 
     async def camera_command(self, a: CameraTrackPoint | CameraStopTracking) -> tuple[bool, str]:
         """Retried on a refusal as set_mode is (MAVSDK retries an unanswered one itself)."""

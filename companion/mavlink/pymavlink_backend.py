@@ -31,6 +31,7 @@ from companion.mavlink.wire import (
     RESULT_NAMES,
     TYPE_MASK_VEL_YAWRATE,
     camera_command,
+    gimbal_take_command,
     mavlink2,
 )
 
@@ -40,7 +41,6 @@ MAV_STATE_ACTIVE = 4
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_NAV_TAKEOFF = 22
-MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE = 1001
 PARAM_TYPE_REAL32 = 9  # MAV_PARAM_TYPE_REAL32
 # The messages sent every step or so, packed without pymavlink's objects (frames.Encoder).
 _SETPOINT = Encoder(mavlink2.MAVLink_set_position_target_local_ned_message)
@@ -160,9 +160,7 @@ class PymavlinkBackend(LinkBackend):
 
     async def gimbal_take(self) -> tuple[bool, str]:
         vc = self.cfg.vehicle
-        return await self.command(
-            MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, (vc.own_sysid, vc.own_compid, -1, -1, 0, 0, 0)
-        )
+        return await self.command(*gimbal_take_command(vc.own_sysid, vc.own_compid))
 
     async def camera_command(self, a: CameraTrackPoint | CameraStopTracking) -> tuple[bool, str]:
         command, params = camera_command(a)

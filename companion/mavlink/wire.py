@@ -32,11 +32,11 @@ MAV_CMD_REQUEST_MESSAGE = mavlink2.MAV_CMD_REQUEST_MESSAGE
 GIMBAL_MANAGER_INFORMATION_ID = mavlink2.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION
 MAV_CMD_CAMERA_TRACK_POINT = mavlink2.MAV_CMD_CAMERA_TRACK_POINT  # 2004
 MAV_CMD_CAMERA_STOP_TRACKING = mavlink2.MAV_CMD_CAMERA_STOP_TRACKING  # 2010
+MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE = mavlink2.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE  # 1001
 _RESULTS = mavlink2.enums["MAV_RESULT"]
 _END = mavlink2.MAV_RESULT_ENUM_END
 RESULT_NAMES = {k: e.name.removeprefix("MAV_RESULT_") for k, e in _RESULTS.items() if k != _END}
 RESULT_NAMES[6] = "CANCELLED"  # MAVLink's, newer than this pymavlink's dialect
-
 
 
 def camera_command(a: CameraTrackPoint | CameraStopTracking) -> tuple[int, tuple[float, ...]]:
@@ -47,17 +47,25 @@ def camera_command(a: CameraTrackPoint | CameraStopTracking) -> tuple[int, tuple
     return MAV_CMD_CAMERA_STOP_TRACKING, (0.0,)
 
 
+def gimbal_take_command(own_sysid: int, own_compid: int) -> tuple[int, tuple[float, ...]]:
+    """The COMMAND_LONG (command, params) that makes (own_sysid, own_compid) the gimbal's
+    primary controller, no secondary one changed (-1), on the manager's first gimbal (0)."""
+    return MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE, (own_sysid, own_compid, -1, -1, 0, 0, 0)
+
+
 __all__ = [
     "GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME",
     "GIMBAL_MANAGER_INFORMATION_ID",
     "GIMBAL_POINT_FLAGS",
     "MAV_CMD_CAMERA_STOP_TRACKING",
     "MAV_CMD_CAMERA_TRACK_POINT",
+    "MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE",
     "MAV_CMD_REQUEST_MESSAGE",
     "MAV_FRAME_BODY_NED",
     "RESULT_NAMES",
     "TYPE_MASK_VEL_YAWRATE",
     "camera_command",
+    "gimbal_take_command",
     "mavlink2",
     "mavutil",
 ]
