@@ -58,6 +58,13 @@ class RequestGimbalInformation:
 
 
 @dataclass(frozen=True, slots=True)
+class RequestTerrainReports:
+    """MAV_CMD_SET_MESSAGE_INTERVAL for TERRAIN_REPORT at rate_hz, not waited for."""
+
+    rate_hz: float
+
+
+@dataclass(frozen=True, slots=True)
 class CameraTrackPoint:
     """MAV_CMD_CAMERA_TRACK_POINT to the camera: track what is at (x, y) within radius
     (normalised image: x right, y down, 0..1; radius 1 = the image's width)."""
@@ -143,6 +150,7 @@ Action = (
     | GimbalTake
     | GimbalPoint
     | RequestGimbalInformation
+    | RequestTerrainReports
     | CameraTrackPoint
     | CameraStopTracking
     | ReadParams

@@ -165,6 +165,8 @@ class App:
                     self._spawn(self._gimbal_take())
                 case act.RequestGimbalInformation():
                     self.backend.request_gimbal_information()
+                case act.RequestTerrainReports():
+                    self.backend.request_terrain_reports(a.rate_hz)
                 case act.ReadParams():
                     self.backend.read_params(a.names)
                 case act.SendParam():

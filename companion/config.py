@@ -149,8 +149,8 @@ class DetectionsConfig:
         1000.0,
         "an image detection (`CAMERA_TRACKING_IMAGE_STATUS`) is placed where its ray meets flat"
         " ground this high above home (negative: below). While the autopilot sends `TERRAIN_REPORT`"
-        " (ArduPilot with terrain data) the ground is the terrain under the vehicle instead, its"
-        " `current_height` below the vehicle; this value again once none has come for"
+        " (ArduPilot with terrain data; the app asks for it) the ground is the terrain under the"
+        " vehicle instead, its `current_height` below the vehicle; this value again once none has come for"
         " 5 s (docs/estimator.md, ground)",
     )
 

@@ -196,9 +196,12 @@ class Tracker:
         return self._fly_within_autopilot() if self.limit_reading.on_param(p) else []
 
     def _discover(self, t_s: float) -> list[Action]:
-        """At start, on vehicle time: the gimbal looked for and the autopilot's limits read."""
+        """At start, on vehicle time: the gimbal looked for, the autopilot's limits read and its
+        terrain reports asked for."""
         ap = self.modes.autopilot
         out = self.gimbal.on_state(t_s)
+        if ap is not None and ap.terrain_reports:
+            out += self.intake.ask_terrain(t_s)
         reading = self.limit_reading
         if not reading.done:
             out += reading.on_state(t_s, ap.name if ap is not None else None)

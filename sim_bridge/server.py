@@ -88,6 +88,7 @@ TRACKER_RESULTS = {ACCEPTED: mavlink.MAV_RESULT_ACCEPTED, NOT_THERE: mavlink.MAV
 # Streams a client may switch on with SET_MESSAGE_INTERVAL but that are off by default.
 OPTIONAL_STREAMS = ("ATTITUDE_QUATERNION", "EKF_STATUS_REPORT")
 STATE_MESSAGE = "LOCAL_POSITION_NED"  # the message a lockstep client answers
+TERRAIN_SPACING_M = 100  # ArduPilot's TERRAIN_SPACING default
 
 _SENSORS = (
     mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -268,7 +269,7 @@ class Plant:
         self.params = self.autopilot.parameters()  # PARAM_VALUE's, in index order
         if not self.has_gimbal:
             del self._stream_defaults_s["GIMBAL_DEVICE_ATTITUDE_STATUS"]
-        self._stream_steps = {name: 0 for name in OPTIONAL_STREAMS}
+        self._stream_steps = {name: 0 for name in (*OPTIONAL_STREAMS, *flavour.optional_streams)}
         self._stream_steps.update({name: self._steps(s) for name, s in self._stream_defaults_s.items()})
         self._stream_last: dict[str, int] = {}
         self._events = list(scenario.events)
@@ -539,6 +540,7 @@ class Plant:
             "EXTENDED_SYS_STATE": self._extended_sys_state,
             "HOME_POSITION": self._home_position,
             "EKF_STATUS_REPORT": self._ekf_status_report,
+            "TERRAIN_REPORT": self._terrain_report,
             "GIMBAL_DEVICE_ATTITUDE_STATUS": self._gimbal_device_attitude_status,
             "TIMESYNC": self._timesync,
             "PING": self._ping,
@@ -655,6 +657,19 @@ class Plant:
             0.0,
             0.0,
             self._time_boot_us,
+        )
+        return [(COMPID_AUTOPILOT, msg)]
+
+    def _terrain_report(self) -> list[tuple[int, Any]]:
+        """The flat ground under the vehicle, as AP_Terrain reports it with its data loaded
+        (TERRAIN_SPACING 100 m; pending 0 of the 4x4 blocks around it)."""
+        st = self.vehicle.state
+        lat, lon, _ = self.world.vehicle_geodetic()
+        ground_down_m = self.autopilot.ground_down_m
+        terrain_amsl_m = self.autopilot.home_alt_amsl_m - ground_down_m
+        height_m = ground_down_m - st.down
+        msg = self._mav.terrain_report_encode(
+            round(lat * 1e7), round(lon * 1e7), TERRAIN_SPACING_M, terrain_amsl_m, height_m, 0, 16
         )
         return [(COMPID_AUTOPILOT, msg)]
 

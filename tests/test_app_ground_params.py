@@ -107,6 +107,7 @@ async def test_a_gcs_lists_and_sets_the_apps_parameters_and_the_flown_distance_f
         at["h_after"] = -plant.truth.vehicle.down
 
     flight = await fly_relayed(scenario, cfg, gcs, autopilot=autopilot)
+    print(f"{law} on {autopilot}: " + ", ".join(f"{k} {v:.2f}" for k, v in at.items()))  # docs/app.md's
     assert flight.rc == 0
     pv = param_values()
     # the list: every parameter once, at its configured value, REAL32, with index and count

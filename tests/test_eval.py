@@ -120,6 +120,24 @@ def test_the_models_fly_the_apps_tracker_with_its_engage_and_coast_rules(short_s
     assert report["setpoints_received"] == 601 and plant.tracker.engaged
 
 
+@pytest.mark.parametrize("autopilot", ["ardupilot", "px4"])
+def test_the_models_plant_streams_terrain_reports_as_the_server_does(
+    short_suite: Path, autopilot: str
+) -> None:
+    path = str(short_suite / "short-straight.toml")
+    spec = RunSpec(path, "paper", 5.0, 0, autopilot=autopilot)
+    sc = evaluation.scenario_for(spec)
+    cfg = evaluation.run_config(spec, sc)
+    plant = ModelPlant(sc, cfg, autopilot, lambda truth_at: make_estimator(load_config(None)))
+    plant.run()
+    terrain = plant.tracker.intake.terrain
+    if autopilot == "ardupilot":  # asked at the first state, then every second to the end
+        assert terrain is not None and terrain.t_s > sc.duration_s - 1.1, (terrain, sc.duration_s)
+        assert terrain.down_m == pytest.approx(0.0, abs=1e-3)  # the pose is a step older
+    else:
+        assert terrain is None and plant.tracker.intake.terrain_asked_t_s == []
+
+
 def test_a_car_faster_than_the_airframe_is_lost_held_and_marked_infeasible(short_suite: Path) -> None:
     fast = SHORT.replace("speed = 5.0", "speed = 16.0").replace("short-turn", "fast")
     fast = fast.replace("max_speed = 18.0", "max_speed = 12.0").replace(

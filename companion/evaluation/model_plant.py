@@ -106,6 +106,9 @@ class ModelPlant:
         self.hold_steps = 0
         self._truths: deque[TargetTruth] = deque([self.world.target.state])
         self._retries: list[_Retry] = []
+        self._k = 0  # the step being emitted (a stream asked for starts at the next)
+        self._terrain_next_k: int | None = None  # TERRAIN_REPORT's next step, once asked for
+        self._terrain_every = 0
 
     def target_at(self, t_s: float) -> TargetTruth:
         """The target's truth at the plant step nearest t_s (within the last TRUTH_HISTORY_S)."""
@@ -155,6 +158,10 @@ class ModelPlant:
             self._detection(det, t)
         w.autopilot.texts.clear()  # STATUSTEXT: the app only logs it
         ap, st, pose = w.autopilot, w.vehicle.state, w.gimbal.pose
+        self._k = k
+        if self._terrain_next_k is not None and k >= self._terrain_next_k:
+            self._terrain_next_k = k + self._terrain_every
+            self._execute(tr.on_terrain(ev.TerrainHeight(ap.ground_down_m - st.down)), t)
         for name in self.schedule.due(k):
             if name == "HEARTBEAT":
                 armed = bool(ap.base_mode() & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -231,8 +238,20 @@ class ModelPlant:
             elif isinstance(a, act.RequestGimbalInformation) and self.scenario.camera.gimbal:
                 manager = ev.GimbalManager(COMPID_GIMBAL, *MANAGER_RANGES_RAD)
                 self._execute(self.tracker.on_gimbal_manager(manager), t)
+            elif isinstance(a, act.RequestTerrainReports):
+                self._stream_terrain(a.rate_hz)
             elif isinstance(a, act.GimbalPoint) and self.scenario.camera.gimbal:
                 self.world.gimbal.command(a.pitch_rad, a.yaw_rad, math.nan, math.nan, GIMBAL_POINT_FLAGS)
+
+    def _stream_terrain(self, rate_hz: float) -> None:
+        """SET_MESSAGE_INTERVAL for TERRAIN_REPORT, as the server takes it: a flavour that has the
+        stream sends it from the next step on (asked again, in the same phase), others refuse."""
+        if "TERRAIN_REPORT" not in self.world.autopilot.optional_streams:
+            return
+        period_s = self.schedule.timing.send_period_s
+        self._terrain_every = max(1, round(1.0 / rate_hz / period_s))
+        if self._terrain_next_k is None:
+            self._terrain_next_k = self._k + 1
 
     def _answer_params(self, names: tuple[str, ...], t: float) -> None:
         """PARAM_REQUEST_READ: a PARAM_VALUE for each name the autopilot has (the server's)."""

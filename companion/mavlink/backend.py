@@ -110,6 +110,10 @@ class Backend(Protocol):
         """MAV_CMD_REQUEST_MESSAGE for GIMBAL_MANAGER_INFORMATION, not waited for: the answer
         is the message itself."""
 
+    def request_terrain_reports(self, rate_hz: float) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL for TERRAIN_REPORT at rate_hz, not waited for: the
+        answer is the stream (an autopilot without terrain data refuses or sends none)."""
+
     def read_params(self, names: tuple[str, ...]) -> None:
         """PARAM_REQUEST_READ for each name: each answer comes back as a PARAM_VALUE."""
 

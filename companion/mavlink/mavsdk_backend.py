@@ -54,6 +54,7 @@ from companion.mavlink.wire import (
     RESULT_NAMES,
     camera_command,
     gimbal_take_command,
+    terrain_reports_command,
 )
 
 DISCOVERY_TIMEOUT_S = 3600.0  # WAIT_VEHICLE shows the wait; the user stops it with Ctrl-C
@@ -261,6 +262,13 @@ class MavsdkBackend(LinkBackend):
         params = {"param1": GIMBAL_MANAGER_INFORMATION_ID} | {f"param{i}": 0.0 for i in range(2, 8)}
         target = {"target_system": vc.sysid, "target_component": vc.compid}
         self._send("COMMAND_LONG", target | {"command": MAV_CMD_REQUEST_MESSAGE, "confirmation": 0} | params)
+
+    def request_terrain_reports(self, rate_hz: float) -> None:
+        vc = self.cfg.vehicle
+        command, p = terrain_reports_command(rate_hz)
+        params = {f"param{i + 1}": p[i] if i < len(p) else 0.0 for i in range(7)}
+        target = {"target_system": vc.sysid, "target_component": vc.compid}
+        self._send("COMMAND_LONG", target | {"command": command, "confirmation": 0} | params)
 
     def read_params(self, names: tuple[str, ...]) -> None:
         vc = self.cfg.vehicle

@@ -27,18 +27,19 @@ from companion.mavlink.wire import (
     GIMBAL_MANAGER_INFORMATION_ID,
     GIMBAL_POINT_FLAGS,
     MAV_CMD_REQUEST_MESSAGE,
+    MAV_CMD_SET_MESSAGE_INTERVAL,
     MAV_FRAME_BODY_NED,
     RESULT_NAMES,
     TYPE_MASK_VEL_YAWRATE,
     camera_command,
     gimbal_take_command,
     mavlink2,
+    terrain_reports_command,
 )
 
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
 MAV_STATE_ACTIVE = 4
-MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_NAV_TAKEOFF = 22
 PARAM_TYPE_REAL32 = 9  # MAV_PARAM_TYPE_REAL32
@@ -165,6 +166,12 @@ class PymavlinkBackend(LinkBackend):
     async def camera_command(self, a: CameraTrackPoint | CameraStopTracking) -> tuple[bool, str]:
         command, params = camera_command(a)
         return await self.command(command, params, compid=self.cfg.camera.compids[0])
+
+    def request_terrain_reports(self, rate_hz: float) -> None:
+        vc = self.cfg.vehicle
+        command, params = terrain_reports_command(rate_hz)
+        p = (*params, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self.vehicle.send(mavlink2.MAVLink_command_long_message(vc.sysid, vc.compid, command, 0, *p))
 
     def request_gimbal_information(self) -> None:
         vc = self.cfg.vehicle

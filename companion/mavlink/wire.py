@@ -29,6 +29,7 @@ GIMBAL_POINT_FLAGS = (
     | GIMBAL_MANAGER_FLAGS_YAW_IN_VEHICLE_FRAME
 )
 MAV_CMD_REQUEST_MESSAGE = mavlink2.MAV_CMD_REQUEST_MESSAGE
+MAV_CMD_SET_MESSAGE_INTERVAL = mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL  # 511
 GIMBAL_MANAGER_INFORMATION_ID = mavlink2.MAVLINK_MSG_ID_GIMBAL_MANAGER_INFORMATION
 MAV_CMD_CAMERA_TRACK_POINT = mavlink2.MAV_CMD_CAMERA_TRACK_POINT  # 2004
 MAV_CMD_CAMERA_STOP_TRACKING = mavlink2.MAV_CMD_CAMERA_STOP_TRACKING  # 2010
@@ -45,6 +46,11 @@ def camera_command(a: CameraTrackPoint | CameraStopTracking) -> tuple[int, tuple
     if isinstance(a, CameraTrackPoint):
         return MAV_CMD_CAMERA_TRACK_POINT, (a.x, a.y, a.radius, 0.0)
     return MAV_CMD_CAMERA_STOP_TRACKING, (0.0,)
+
+
+def terrain_reports_command(rate_hz: float) -> tuple[int, tuple[float, ...]]:
+    """The COMMAND_LONG (command, params) that asks for TERRAIN_REPORT at rate_hz."""
+    return MAV_CMD_SET_MESSAGE_INTERVAL, (float(mavlink2.MAVLINK_MSG_ID_TERRAIN_REPORT), 1e6 / rate_hz)
 
 
 def gimbal_take_command(own_sysid: int, own_compid: int) -> tuple[int, tuple[float, ...]]:

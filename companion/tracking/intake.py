@@ -16,6 +16,7 @@ from collections import deque
 from dataclasses import dataclass
 
 from companion import events as ev
+from companion.actions import Action, RequestTerrainReports
 from companion.config import Config
 from companion.estimation import detections, plausibility
 from companion.estimation.estimator import TargetSource
@@ -25,8 +26,13 @@ from companion.values import Measurement, VehiclePose
 POSE_HISTORY_S = 2.0  # vehicle poses kept to look up the pose at a detection's capture time
 GIMBAL_TIME_MAX_AGE_S = 0.5  # a gimbal attitude older than this does not date a detection
 GIMBAL_TIME_AHEAD_S = 0.1  # a frame may be stamped a step before the state that follows it
-# ArduPilot streams TERRAIN_REPORT in its EXTRA3 group (SRn_EXTRA3, a few Hz): a report this
-# old means the stream stopped, and it is no longer the ground under a vehicle that moved on.
+# TERRAIN_REPORT is asked for at TERRAIN_REPORT_HZ (ArduPilot; PX4 has none), at the first
+# vehicle state and each TERRAIN_ASK_PERIOD_S after, TERRAIN_ASKS times in all unless one comes (a lost
+# command is not retried by anyone else). A report TERRAIN_MAX_AGE_S old means the stream
+# stopped, and it is no longer the ground under a vehicle that moved on.
+TERRAIN_REPORT_HZ = 1.0
+TERRAIN_ASKS = 3
+TERRAIN_ASK_PERIOD_S = 1.0
 TERRAIN_MAX_AGE_S = 5.0
 
 Detection = ev.ImageDetection | ev.GeoDetection | ev.FollowTarget
@@ -63,9 +69,21 @@ class DetectionIntake:
         self.geo_home: detections.Home | None = None  # the same home, as geo detections take it
         self.beacon_clock = detections.SenderClock()  # FOLLOW_TARGET's sender's clock, to the vehicle's
         self.terrain: _Terrain | None = None
+        self.terrain_asked_t_s: list[float] = []  # vehicle times TERRAIN_REPORT was asked for
 
     def home_down_m(self) -> float:
         return self.home.down_m if self.home is not None else 0.0
+
+    def ask_terrain(self, t_s: float) -> list[Action]:
+        """At a vehicle state of an autopilot that reports terrain: ask for TERRAIN_REPORT if
+        none came yet and an ask is due (see TERRAIN_ASKS)."""
+        asked = self.terrain_asked_t_s
+        if self.terrain is not None or len(asked) >= TERRAIN_ASKS:
+            return []
+        if asked and t_s - asked[-1] < TERRAIN_ASK_PERIOD_S:
+            return []
+        asked.append(t_s)
+        return [RequestTerrainReports(TERRAIN_REPORT_HZ)]
 
     def set_terrain(self, t: ev.TerrainHeight) -> bool:
         """The ground under the vehicle from TERRAIN_REPORT, placed in the local frame by the

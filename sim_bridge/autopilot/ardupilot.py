@@ -51,6 +51,9 @@ class ArduCopter(Autopilot):
     land_speed_m_s = 0.5  # LAND_SPEED 50 cm/s
     stream_timing = ARDUPILOT_SITL
     extra_streams_s = {"EKF_STATUS_REPORT": 0.2}  # noqa: RUF012 (class constant) a GCS waits on its flags
+    # AP_Terrain's report: not streamed to a companion port by default (the recorded SITL sent
+    # none); SET_MESSAGE_INTERVAL switches it on (GCS_Common maps it to MSG_TERRAIN_REPORT).
+    optional_streams = ("TERRAIN_REPORT",)
     behaviours = {  # noqa: RUF012 (class constant)
         "STABILIZE": Behaviour.STICKS_CENTRED,
         "ALT_HOLD": Behaviour.STICKS_CENTRED,

@@ -102,6 +102,7 @@ class Autopilot(ABC):
     flight_sw_version: int  # AUTOPILOT_VERSION: major << 24 | minor << 16 | patch << 8 | type
     prearm_ready_s: float | None = None  # plant time when SYS_STATUS reports PREARM_CHECK healthy
     extra_streams_s: dict[str, float] = {}  # noqa: RUF012 (class constant) flavour's own streams, s
+    optional_streams: tuple[str, ...] = ()  # the flavour's streams that are off until asked for
     stream_timing: StreamTiming = StreamTiming()  # when the state goes out and its stamps
 
     def __init__(self, vehicle: Vehicle, home_alt_amsl_m: float, ground_down_m: float = 0.0) -> None:
