@@ -17,6 +17,7 @@ from typing import Any
 
 from companion.config_keys import KEY, Key, choice, declared, flag, integer, number, text
 from companion.control import NAMES, PredictiveParams
+from companion.control.follow_angle import FollowAngleParams
 from companion.control.law import LawParams
 from companion.control.limits import LimitParams
 from companion.errors import UsageError
@@ -301,6 +302,7 @@ class Config:
         section="law",
     )
     law: LawParams = field(default_factory=LawParams)
+    follow: FollowAngleParams = field(default_factory=FollowAngleParams)
     limits: LimitParams = field(default_factory=LimitParams)
     predictive: PredictiveParams = field(default_factory=PredictiveParams)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)

@@ -115,7 +115,9 @@ async def test_a_gcs_lists_and_sets_the_apps_parameters_and_the_flown_distance_f
     assert [(m.param_id, m.param_index, m.param_count, m.param_type) for m in listed] == [
         (p.name, i, len(PARAMS), 9) for i, p in enumerate(PARAMS)
     ]
-    assert {m.param_id: m.param_value for m in listed} == {"TRK_R": 10.0, "TRK_R_MAX": 5.0, "TRK_ALT": 10.0}
+    assert {m.param_id: m.param_value for m in listed} == {
+        "TRK_R": 10.0, "TRK_R_MAX": 5.0, "TRK_ALT": 10.0, "TRK_FA": 180.0, "TRK_FA_K": 0.0
+    }  # fmt: skip
     assert at["read"] == 2 * len(PARAMS) + 1  # the broadcast list again, then the read
     assert flight.app.backend.counters()["rx_param_other_component"] == 1  # the autopilot's list
     # refused: the old value echoed, and why
@@ -208,3 +210,43 @@ async def test_only_requests_for_the_app_from_the_autopilots_address_are_deliver
         3,
         0,
     )
+
+
+def follow_angle_deg(plant: Plant) -> float:
+    """Where the vehicle sits round the car, from the car's course (PX4's FLW_TGT_FA sense)."""
+    v, car = plant.truth.vehicle, plant.truth.target
+    beta = math.atan2(v.east - car.east, v.north - car.north)
+    return math.degrees(math.remainder(beta - car.heading, 2.0 * math.pi))
+
+
+@pytest.mark.parametrize("law", ["paper", "predictive"])
+async def test_a_gcs_sets_the_follow_angle_and_the_vehicle_moves_round_the_car(law: str) -> None:
+    """TRK_FA_K 0 -> 0.5 and TRK_FA 180 -> 90 on the straight: from where the law left it
+    (behind the car, or behind and to its left) to its right, at the distance, the car in view."""
+    scenario = replace(load_scenario(ROOT / "scenarios" / "straight.toml"), duration_s=40.0, settle_s=10.0)
+    at: dict[str, list[float]] = {"before": [], "after": [], "d": []}
+    in_view: list[bool] = []
+
+    async def gcs(plant: Plant, app: Any, relay: FaultRelay) -> None:
+        g = mavlink.MAVLink(Injector(relay), srcSystem=255, srcComponent=190)
+        for t in (10.0, 11.0, 12.0):
+            await at_plant_time(plant, t)
+            at["before"].append(follow_angle_deg(plant))
+        g.param_set_send(*OWN, b"TRK_FA", 90.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        g.param_set_send(*OWN, b"TRK_FA_K", 0.5, mavlink.MAV_PARAM_TYPE_REAL32)
+        t = 12.5
+        while True:
+            await at_plant_time(plant, t)
+            in_view.append(plant.truth.in_view)
+            if t >= 28.0:
+                at["after"].append(follow_angle_deg(plant))
+                at["d"].append(plant.truth.distance_m)
+            t += 0.5
+
+    flight = await fly_relayed(scenario, replace(paper_config(), law_name=law), gcs)
+    print(f"{law}: " + ", ".join(f"{k} {min(v):.1f}..{max(v):.1f}" for k, v in at.items()))
+    assert flight.rc == 0
+    assert all(abs(a - 90.0) > 45.0 for a in at["before"]), at  # the bearing left free: elsewhere
+    assert all(abs(a - 90.0) < 10.0 for a in at["after"]), at
+    assert all(abs(d - 10.0) < 1.5 for d in at["d"]), at
+    assert all(in_view), in_view.index(False) * 0.5 + 12.5

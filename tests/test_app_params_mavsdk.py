@@ -91,7 +91,8 @@ async def test_mavsdk_param_plugin_reads_and_sets_the_apps_parameters(
                 assert exc.result == ParamResult.UNKNOWN, exc
             everything = await asyncio.wait_for(param.get_all_params(), 30.0)
             floats = {p.name: p.value for p in everything.float_params}
-            assert floats == {"TRK_R": 10.0, "TRK_R_MAX": 5.0, "TRK_ALT": 12.0}
+            want = {"TRK_R": 10.0, "TRK_R_MAX": 5.0, "TRK_ALT": 12.0, "TRK_FA": 180.0, "TRK_FA_K": 0.0}
+            assert floats == want
             assert await param.get_param_float("TRK_ALT") == 12.0
             await param.set_param_float("TRK_R", 14.0)
             assert await param.get_param_float("TRK_R") == 14.0

@@ -41,27 +41,44 @@ def notices(actions: list) -> list[str]:
 def test_list_is_every_parameter_with_the_configured_value_index_and_count() -> None:
     out = GroundParams(cfg_with()).on_list()
     assert [(p.name, p.value, p.index, p.count) for p in out] == [
-        ("TRK_R", 12.0, 0, 3),
-        ("TRK_R_MAX", 5.0, 1, 3),
-        ("TRK_ALT", 15.0, 2, 3),
+        ("TRK_R", 12.0, 0, 5),
+        ("TRK_R_MAX", 5.0, 1, 5),
+        ("TRK_ALT", 15.0, 2, 5),
+        ("TRK_FA", 180.0, 3, 5),  # degrees, as PX4's FLW_TGT_FA
+        ("TRK_FA_K", 0.0, 4, 5),
     ]
     assert all(len(p.name) <= 16 for p in PARAMS)
 
 
 def test_read_by_name_and_by_index_and_an_unknown_one_is_not_answered() -> None:
     g = GroundParams(cfg_with())
-    assert sent(g.on_read(ev.ParamRequestRead("TRK_ALT", -1))) == [SendParam("TRK_ALT", 15.0, 2, 3)]
-    assert sent(g.on_read(ev.ParamRequestRead("", 1))) == [SendParam("TRK_R_MAX", 5.0, 1, 3)]
+    assert sent(g.on_read(ev.ParamRequestRead("TRK_ALT", -1))) == [SendParam("TRK_ALT", 15.0, 2, 5)]
+    assert sent(g.on_read(ev.ParamRequestRead("", 1))) == [SendParam("TRK_R_MAX", 5.0, 1, 5)]
     assert g.on_read(ev.ParamRequestRead("MPC_XY_VEL_MAX", -1)) == []
-    assert g.on_read(ev.ParamRequestRead("", 3)) == []
+    assert g.on_read(ev.ParamRequestRead("", 5)) == []
 
 
 def test_set_in_range_is_echoed_with_the_new_value() -> None:
     g = GroundParams(cfg_with())
     out = g.on_set(ev.ParamSet("TRK_R", 20.0, True))
-    assert sent(out) == [SendParam("TRK_R", 20.0, 0, 3)]
+    assert sent(out) == [SendParam("TRK_R", 20.0, 0, 5)]
     assert notices(out) == ["TRK_R 12 -> 20 m at 1 m/s"]
     assert sent(g.on_list())[0].value == 20.0
+
+
+def test_the_follow_angle_is_served_in_degrees_and_flown_in_radians_at_once() -> None:
+    g = GroundParams(cfg_with())
+    g.advance(0.0)
+    out = g.on_set(ev.ParamSet("TRK_FA", 90.0, True))
+    assert sent(out) == [SendParam("TRK_FA", pytest.approx(90.0), 3, 5)]
+    assert notices(out) == ["TRK_FA 180 -> 90 deg"]
+    refused = notices(g.on_set(ev.ParamSet("TRK_FA", 200.0, True)))
+    assert refused == ["TRK_FA=200 refused: range -180..180 deg"]
+    assert notices(g.on_set(ev.ParamSet("TRK_FA_K", 0.5, True))) == ["TRK_FA_K 0 -> 0.5 1/s"]
+    flown = g.advance(0.02)
+    assert flown is not None and flown["TRK_FA"] == pytest.approx(math.pi / 2) and flown["TRK_FA_K"] == 0.5
+    cfg = with_values(cfg_with(), flown)
+    assert cfg.follow.angle == pytest.approx(math.pi / 2) and cfg.follow.gain == 0.5
 
 
 @pytest.mark.parametrize(
@@ -122,7 +139,8 @@ def test_altitude_is_taken_at_once() -> None:
     g = GroundParams(cfg_with(altitude_m=10.0))
     g.advance(0.0)
     g.on_set(ev.ParamSet("TRK_ALT", 25.0, True))
-    assert g.advance(0.02) == {"TRK_R": 12.0, "TRK_R_MAX": 5.0, "TRK_ALT": 25.0}
+    flown = g.advance(0.02)
+    assert flown == {"TRK_R": 12.0, "TRK_R_MAX": 5.0, "TRK_ALT": 25.0, "TRK_FA": math.pi, "TRK_FA_K": 0.0}
 
 
 def test_with_values_sets_the_config_keys() -> None:

@@ -46,6 +46,7 @@ __all__ = [
     "Controller",
     "Covariance",
     "PaperController",
+    "body_to_ned",
     "check_finite",
     "line_of_sight",
     "ned_to_body",
@@ -103,6 +104,12 @@ def ned_to_body(vn: float, ve: float, yaw_rad: float) -> tuple[float, float]:
     """A NED horizontal velocity in the body frame (FRD) of a vehicle at yaw_rad."""
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     return c * vn + s * ve, -s * vn + c * ve
+
+
+def body_to_ned(vx: float, vy: float, yaw_rad: float) -> tuple[float, float]:
+    """A body-frame (FRD) horizontal velocity of a vehicle at yaw_rad in NED (ned_to_body's inverse)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return c * vx - s * vy, s * vx + c * vy
 
 
 def check_finite(own: OwnMotion, target: TargetState, dt_s: float) -> None:

@@ -15,8 +15,8 @@ from dataclasses import dataclass, replace
 from companion import events as ev
 from companion.actions import Action, Notice, Setpoint
 from companion.config import Config
-from companion.control import CameraView, law, limits, make_controller, search
-from companion.control.controller import Controller, ControlOutput
+from companion.control import CameraView, follow_angle, law, limits, make_controller, search
+from companion.control.controller import Controller, ControlOutput, body_to_ned, ned_to_body
 from companion.estimation.estimator import Estimate
 from companion.tracking.counters import TrackerCounters
 from companion.tracking.modes import Mode, Search
@@ -128,6 +128,8 @@ class ControlStep:
             goal = _search_goal(search_, lp.t_s)
             target = goal.centre
         ctl, cmd, out = self._law(own, target, est, dt_s)
+        if ctl is not None and target is not None and goal is None and course_known:
+            cmd = self._follow_angle(cmd, own, target)
         if goal is not None and ctl is not None:
             cmd = replace(
                 cmd,
@@ -174,6 +176,17 @@ class ControlStep:
                     out.append(Notice(f"{self.controller.name}: {ctl.fallback}; paper's law for that step "
                                       "(counted as NAMED_VALUE_FLOAT fallbacks)", 4))  # fmt: skip
         return ctl, limits.Command(ctl.vx, ctl.vy, ctl.yaw_rate), out
+
+    def _follow_angle(self, cmd: limits.Command, own: OwnMotion, target: TargetState) -> limits.Command:
+        """The law's command holding the follow angle round the car (companion.control.
+        follow_angle; unchanged with its gain 0 or a law that places the vehicle itself)."""
+        if self.cfg.law_name not in follow_angle.FREE_BEARING_LAWS or self.cfg.follow.gain <= 0.0:
+            return cmd
+        vn, ve = body_to_ned(cmd.vx, cmd.vy, own.yaw)
+        min_speed = self.cfg.limits.min_target_speed_m_s
+        dn, de, dyaw = follow_angle.change(own.north, own.east, vn, ve, target, self.cfg.follow, min_speed)
+        dx, dy = ned_to_body(dn, de, own.yaw)
+        return replace(cmd, vx=cmd.vx + dx, vy=cmd.vy + dy, yaw_rate=cmd.yaw_rate + dyaw)
 
     def _altitude_hold(self, height_m: float, mode: Mode) -> float:
         """vz toward the configured height (and the search's climb), bounded."""

@@ -9,9 +9,12 @@ from QGroundControl. The app's counterparts:
 | TRK_R | law.R | m | slewed at R_SLEW_M_S toward the new value |
 | TRK_R_MAX | law.R_max | m | slewed at R_SLEW_M_S |
 | TRK_ALT | vehicle.altitude_m | m | at once: the altitude hold already bounds the climb (max_climb_m_s) |
+| TRK_FA | follow.angle_deg | deg | at once: the bearing moves at most ALONG_SPEED_MAX_M_S (follow_angle) |
+| TRK_FA_K | follow.gain | 1/s | at once |
 
 Each range is the config key's own (companion.config.ENTRIES, declared on the field): one home
 for each fact, so a value the config file would refuse is refused here with the same bounds.
+An angle key (radians in the config) is served in degrees, as PX4 serves FLW_TGT_FA.
 All are MAV_PARAM_TYPE_REAL32. A refused PARAM_SET (out of range, not a number, not REAL32) is
 answered as autopilots do, with PARAM_VALUE of the value kept, and a STATUSTEXT saying why; an
 accepted one with PARAM_VALUE of the new value (what the GCS asked for; the law reaches it
@@ -49,7 +52,13 @@ class GroundParam:
         """The config key's declaration: its range and unit."""
         return entry_for(self.section, self.attr)
 
+    @property
+    def scale(self) -> float:
+        """The parameter's value per config value: degrees for an angle key, else 1."""
+        return math.degrees(1.0) if self.entry.key.kind == "angle" else 1.0
+
     def of(self, cfg: Config) -> float:
+        """The config's value, in the config's unit."""
         return float(getattr(getattr(cfg, self.section), self.attr))
 
 
@@ -57,6 +66,8 @@ PARAMS = (
     GroundParam("TRK_R", "law", "R", R_SLEW_M_S),
     GroundParam("TRK_R_MAX", "law", "R_max", R_SLEW_M_S),
     GroundParam("TRK_ALT", "vehicle", "altitude_m", math.inf),
+    GroundParam("TRK_FA", "follow", "angle", math.inf),
+    GroundParam("TRK_FA_K", "follow", "gain", math.inf),
 )
 
 
@@ -70,7 +81,8 @@ def with_values(cfg: Config, values: dict[str, float]) -> Config:
 
 
 class GroundParams:
-    """The table: what the GCS set (``wanted``) and what the law flies now (``flown``)."""
+    """The table: what the GCS set (``wanted``) and what the law flies now (``flown``), in
+    the config's units."""
 
     def __init__(self, cfg: Config) -> None:
         self.wanted = {p.name: p.of(cfg) for p in PARAMS}
@@ -80,7 +92,7 @@ class GroundParams:
 
     def _value(self, index: int) -> SendParam:
         p = PARAMS[index]
-        return SendParam(p.name, self.wanted[p.name], index, len(PARAMS))
+        return SendParam(p.name, self.wanted[p.name] * p.scale, index, len(PARAMS))
 
     def on_list(self) -> list[Action]:
         """PARAM_REQUEST_LIST: every parameter, in index order."""
@@ -100,22 +112,22 @@ class GroundParams:
         if i is None:
             return [Notice(f"param {s.name}: no such parameter", 4)]
         p = PARAMS[i]
-        k = p.entry.key
+        k, scale = p.entry.key, p.scale
         why = ""
         if not s.real32:
             why = "not REAL32"
         elif s.value is None:
             why = "not a number"
-        elif not k.lo <= s.value <= k.hi:
-            why = f"range {k.lo:g}..{k.hi:g} {k.unit}".rstrip()
+        elif not k.lo * scale <= s.value <= k.hi * scale:
+            why = f"range {k.lo * scale:g}..{k.hi * scale:g} {k.unit}".rstrip()
         if why:
             shown = "nan" if s.value is None else f"{s.value:g}"
             return [self._value(i), Notice(f"{p.name}={shown} refused: {why}", 4)]
         assert s.value is not None
-        before = self.wanted[p.name]
-        self.wanted[p.name] = s.value
+        before = self.wanted[p.name] * scale
+        self.wanted[p.name] = min(max(s.value / scale, k.lo), k.hi)  # (the division's rounding)
         how = "" if math.isinf(p.slew_per_s) else f" at {p.slew_per_s:g} {k.unit}/s"
-        return [self._value(i), Notice(f"{p.name} {before:g} -> {s.value:g} {k.unit}{how}")]
+        return [self._value(i), Notice(f"{p.name} {before:g} -> {s.value:g} {k.unit}{how}".rstrip())]
 
     def advance(self, t_s: float) -> dict[str, float] | None:
         """Vehicle time t_s: the flown values moved toward the settings at their slew rates;
