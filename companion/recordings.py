@@ -71,6 +71,14 @@ def prune(root: Path, keep_mb: float) -> list[Flight]:
     return deleted
 
 
+def discard(path: Path) -> bool:
+    """Delete a flight folder of the app's (marked, dated); False for anything else."""
+    if not (_NAME.fullmatch(path.name) and (path / MARKER_NAME).is_file() and not path.is_symlink()):
+        return False
+    shutil.rmtree(path)
+    return True
+
+
 def new_flight(root: Path, start_utc: datetime) -> Path:
     """A new flight folder under root, marked; a suffix if the second's name is taken (two runs
     in one second, or a clock set back). OSError if root cannot be written."""

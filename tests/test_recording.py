@@ -97,6 +97,26 @@ async def test_a_run_against_the_plant_leaves_a_dated_flight_that_plot_summarise
     assert abs(sum(mode_s) - (t[-1] - t[0])) < 0.05 * len(mode_s) + 1e-6, mode_s
 
 
+async def test_a_run_that_heard_no_vehicle_leaves_no_flight_for_plot_to_pick(tmp_path: Path) -> None:
+    root = tmp_path / "flights"
+    older = recordings.new_flight(root, T0)  # an earlier flight: still the newest after this run
+    cfg = tmp_path / "rec.toml"
+    cfg.write_text(f'[telemetry]\nflights_dir = "{root}"\n', encoding="utf-8")
+    app = await Proc.start(
+        str(BIN / "companion"), "run", "--connect", f"udpin://127.0.0.1:{free_udp_port()}",
+        "--config", str(cfg),
+    )  # fmt: skip
+    try:
+        await app.wait_line("no HEARTBEAT from the autopilot")  # running, told what to check
+        app.proc.send_signal(signal.SIGINT)
+        rc, _, err = await app.finish(30.0)
+    finally:
+        await app.kill()
+    assert rc == 0, err
+    assert [f.path for f in recordings.flights(root)] == [older]
+    assert "recording: no vehicle state came;" in err and "removed" in err, err
+
+
 def make_flights(root: Path, n: int, mb_each: float) -> list[Path]:
     out = []
     for i in range(n):

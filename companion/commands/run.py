@@ -86,7 +86,13 @@ def run(args: argparse.Namespace) -> int:
         cfg.vehicle.compid,
         cfg.vehicle.connect,
     )
-    return asyncio.run(app.run())
+    try:
+        return asyncio.run(app.run())
+    finally:
+        dated = log_dir is not None and not (args.log_dir or cfg.telemetry.log_dir)
+        if dated and app.tracker.vehicle_t_s is None and recordings.discard(log_dir):
+            # nothing was flown: `companion plot` must not pick an empty flight as the newest
+            log.info("recording: no vehicle state came; %s removed", log_dir)
 
 
 def add_common(p: argparse.ArgumentParser) -> None:
