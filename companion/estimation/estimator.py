@@ -239,7 +239,7 @@ def gate_statistic(bank: ImmTrack | CtrvTrack, z: Vector, R: Matrix, gate: float
     d2 = math.inf
     for zp, S in bank.mode_innovations(z.size == 4, R):
         y = z - zp
-        d2 = min(d2, float(y @ np.linalg.solve(S, y)))
+        d2 = min(d2, float(y.dot(np.linalg.solve(S, y))))
         if d2 <= gate:
             break
     return d2
@@ -367,7 +367,7 @@ class TargetEstimator:
         zp, S = bank.innovation(z.size == 4, R)
         y = z - zp
         far = float(np.hypot(*y[:2])) > self.params.reinit_distance_m
-        return float(y @ np.linalg.solve(S, y)), far
+        return float(y.dot(np.linalg.solve(S, y))), far
 
     def _confirm_new(self, track: _Track, z: Vector, R: Matrix, t_s: float) -> str:
         """A detection the track did not take: to the candidates (companion.estimation.

@@ -12,6 +12,10 @@ same per mode), update, save/restore (so
 that gating and look-ahead never alter the track) and ``polar()`` (the law's 5-state with
 its covariance). Measurements are linear in the Cartesian state: z = [n, e] or
 [n, e, vn, ve]. Gating, loss and re-initialisation live in the estimator, not here.
+
+Products of 2-D arrays on the step's path are written ``a.dot(b)``: the same BLAS product as
+``a @ b``, to the bit, without numpy's matmul-ufunc dispatch, which on 5x5 costs about 1 us a
+call here, as much as the arithmetic (docs/benchmarks.md, issue 22).
 """
 
 from __future__ import annotations
@@ -33,7 +37,11 @@ from numpy.typing import NDArray
 from companion.estimation.motion_models import (
     OMEGA,
     PSI,
+    VE,
+    VN,
+    E,
     Matrix,
+    N,
     V,
     Vector,
     cartesian_process_noise,
@@ -138,8 +146,7 @@ class ImmTrack:
         stay = noise.mode_stay_probability
         self.M = np.full((n_modes, n_modes), (1.0 - stay) / (n_modes - 1))
         np.fill_diagonal(self.M, stay)
-        self._accel_psd = np.array([noise.cv_accel_psd_m2_s3] + [noise.ct_accel_psd_m2_s3] * len(yaw_psds))
-        self._yaw_psd = np.array(yaw_psds)
+        self._q_terms = self._process_noise_terms()
         self.mu = np.full(n_modes, 1.0 / n_modes)
         self.cbar, self.omega = self._mixing_probabilities(self.mu)
         self._eyes = np.tile(np.eye(5), (n_modes, 1, 1))
@@ -162,15 +169,15 @@ class ImmTrack:
 
     def _mixing_probabilities(self, mu: Vector) -> tuple[Vector, Matrix]:
         """cbar[j] = P(mode j next), omega[i, j] = P(mode i now | mode j next)."""
-        cbar = mu @ self.M
+        cbar = mu.dot(self.M)
         return cbar, self.M * mu[:, None] / cbar
 
     @staticmethod
     def _combined(w: Vector, xs: Matrix, Ps: NDArray[np.float64]) -> tuple[Vector, Matrix]:
         """The Gaussian mixture's mean and covariance, weights w over the modes."""
-        x = w @ xs
+        x = w.dot(xs)
         d = xs - x
-        return x, (d.T * w) @ d + (w @ Ps.reshape(w.size, 25)).reshape(5, 5)
+        return x, (d.T * w).dot(d) + w.dot(Ps.reshape(w.size, 25)).reshape(5, 5)
 
     def predict(self, dt_s: float) -> None:
         """IMMEstimator.predict: mix, then each mode's own prediction, then combine with mu.
@@ -189,7 +196,7 @@ class ImmTrack:
             self._mixed = (posterior, *self._mixed_starts())
         _, x0, P0 = self._mixed
         F_cv = cv_transition_matrix(dt_s)  # CvFilter: x = F x, omega forced to 0
-        rows: list[Vector | list[float]] = [F_cv @ x0[0]]
+        rows: list[Vector | list[float]] = [F_cv.dot(x0[0])]
         jacobians: list[Matrix | list[list[float]]] = [F_cv]
         limit = self.noise.max_yaw_rate_rad_s
         for x in x0[1:].tolist():  # CtFilter: the exact arc and its Jacobian, in floats
@@ -207,21 +214,34 @@ class ImmTrack:
     def _mixed_starts(self) -> tuple[Matrix, NDArray[np.float64]]:
         """Each mode's mixed start (x0_j, P0_j): the omega[:, j]-weighted mixture of the modes."""
         w = self.omega  # w[i, j]: mode i's share in mode j's starting point
-        x0 = w.T @ self.xs  # (n, 5)
+        x0 = w.T.dot(self.xs)  # (n, 5)
         d = self.xs[None, :, :] - x0[:, None, :]  # d[j, i] = x_i - x0_j
         n_modes = w.shape[0]
-        P0 = (d.transpose(0, 2, 1) * w.T[:, None, :]) @ d + (w.T @ self.Ps.reshape(n_modes, 25)).reshape(
+        P0 = (d.transpose(0, 2, 1) * w.T[:, None, :]) @ d + w.T.dot(self.Ps.reshape(n_modes, 25)).reshape(
             n_modes, 5, 5
         )
         return x0, P0
 
+    def _process_noise_terms(self) -> Matrix:
+        """Each mode's Q (cartesian_process_noise with its PSDs; CV's omega variance fixed) as
+        the coefficients of (T^3/3, T^2/2, T, 1), one row per entry of the (n, 5, 5) stack."""
+        n = self.noise
+        accel_psds = (n.cv_accel_psd_m2_s3,) + (n.ct_accel_psd_m2_s3,) * len(n.ct_yaw_accel_psd_rad2_s3)
+        C = np.zeros((len(accel_psds), 5, 5, 4))
+        for j, q in enumerate(accel_psds):
+            for pos, vel in ((N, VN), (E, VE)):
+                C[j, pos, pos, 0] = q
+                C[j, pos, vel, 1] = C[j, vel, pos, 1] = q
+                C[j, vel, vel, 2] = q
+        C[1:, OMEGA, OMEGA, 2] = n.ct_yaw_accel_psd_rad2_s3
+        C[0, OMEGA, OMEGA, 3] = n.cv_omega_sigma_rad_s**2
+        return C.reshape(-1, 4)
+
     def _process_noise(self, dt_s: float) -> NDArray[np.float64]:
-        """Each mode's Q: cartesian_process_noise with its PSDs; CV's omega variance is fixed."""
-        unit = cartesian_process_noise(dt_s, 1.0, 0.0)
-        Q = self._accel_psd[:, None, None] * unit
-        Q[0, OMEGA, OMEGA] = self.noise.cv_omega_sigma_rad_s**2
-        Q[1:, OMEGA, OMEGA] = self._yaw_psd * dt_s
-        return Q
+        """Each mode's Q at dt_s: one product with the terms, not a Q built entry by entry
+        (a third of the cost); each entry has one term, so the same numbers."""
+        T = dt_s
+        return self._q_terms.dot(np.array((T**3 / 3.0, T**2 / 2.0, T, 1.0))).reshape(-1, 5, 5)
 
     def innovation(self, with_velocity: bool, R: Matrix) -> tuple[Vector, Matrix]:
         k = 4 if with_velocity else 2  # H = measurement_matrix(with_velocity): the first k states

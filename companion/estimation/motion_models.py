@@ -138,7 +138,7 @@ def cartesian_to_polar(x: Vector, P: Matrix, max_heading_sigma_rad: float = math
     J = _EYE5.copy()
     J[PSI, VN], J[PSI, VE] = -ve / v_j**2, vn / v_j**2
     J[V, VN], J[V, VE] = vn / v_j, ve / v_j
-    Pp = J @ P @ J.T
+    Pp = J.dot(P).dot(J.T)  # .dot: @'s product without its dispatch (filters' docstring)
     sigma_psi = math.sqrt(max(Pp[PSI, PSI], 0.0))
     if sigma_psi > max_heading_sigma_rad:
         k = max_heading_sigma_rad / sigma_psi
@@ -155,4 +155,4 @@ def polar_to_cartesian(x: Vector, P: Matrix) -> tuple[Vector, Matrix]:
     J = _EYE5.copy()
     J[VN, PSI], J[VN, V] = -v * s, c
     J[VE, PSI], J[VE, V] = v * c, s
-    return np.array([x[N], x[E], v * c, v * s, x[OMEGA]]), J @ P @ J.T
+    return np.array([x[N], x[E], v * c, v * s, x[OMEGA]]), J.dot(P).dot(J.T)
