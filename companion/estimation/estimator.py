@@ -246,7 +246,8 @@ def gate_statistic(bank: ImmTrack | CtrvTrack, z: Vector, R: Matrix, gate: float
 
 
 def _finite(x: Vector, P: Matrix) -> bool:
-    return bool(np.isfinite(x).all() and np.isfinite(P).all())  # the methods: half np.all's cost
+    # math.isfinite over the values: a third of np.isfinite's cost on arrays this small
+    return all(map(math.isfinite, x.tolist())) and all(map(math.isfinite, P.ravel().tolist()))
 
 
 class TargetEstimator:
@@ -417,22 +418,16 @@ class TargetEstimator:
         age_s = t_s - track.t_s
         is_lost = track_lost(self.params, age_s, pos_sigma)
         heading_valid = self._heading_valid(xp, Pp) and not is_lost
-        heading = float(xp[PSI])
-        slow = xp[V] < p.min_speed_m_s
+        north, east, heading, speed, omega = xp.tolist()
+        slow = speed < p.min_speed_m_s
         # only a slow target's course is noise; a moving one keeps the filter's, flagged
         if slow and track.held_heading_rad is not None:
             heading = track.held_heading_rad
         # R_t = v/omega -> 0 with a stopped target would make the law's g equal omega_t
         limit = p.max_yaw_rate_rad_s  # np.clip's value in floats: a tenth of its cost
-        yaw_rate = 0.0 if slow else min(max(float(xp[OMEGA]), -limit), limit)
+        yaw_rate = 0.0 if slow else min(max(omega, -limit), limit)
         quality = track_quality(p, age_s, pos_sigma)
-        target = TargetState(
-            north=float(xp[0]),
-            east=float(xp[1]),
-            heading=heading,
-            speed=float(xp[V]),
-            yaw_rate=yaw_rate,
-        )
+        target = TargetState(north=north, east=east, heading=heading, speed=speed, yaw_rate=yaw_rate)
         return Estimate(
             t_s=t_s,
             target=target,
