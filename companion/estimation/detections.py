@@ -116,15 +116,18 @@ def _ground_point(
     u: float, v: float, r_cam_ned: np.ndarray, pose: VehiclePose, ground_down_m: float
 ) -> tuple[float, float] | None:
     """Where the ray through normalised image-plane coordinates (u, v) meets the ground."""
-    ray = r_cam_ned @ np.array([1.0, u, v])
-    ray /= np.linalg.norm(ray)
+    # np.linalg.norm's arithmetic (the dot's square root) without its wrapper: a third of the cost
+    ray = r_cam_ned.dot((1.0, u, v))
+    norm = math.sqrt(ray.dot(ray))
+    x, y, z = ray.tolist()
+    ray_n, ray_e, ray_d = x / norm, y / norm, z / norm
     height = ground_down_m - pose.down_m
-    if ray[2] < MIN_RAY_DOWN or height <= 0.0:
+    if ray_d < MIN_RAY_DOWN or height <= 0.0:
         return None
-    t = height / ray[2]
+    t = height / ray_d
     if t > MAX_RANGE_M:
         return None
-    return pose.north_m + t * ray[0], pose.east_m + t * ray[1]
+    return pose.north_m + t * ray_n, pose.east_m + t * ray_e
 
 
 def image_point_to_measurement(
@@ -141,7 +144,7 @@ def image_point_to_measurement(
         return None
     if not (0.0 <= point_x <= 1.0 and 0.0 <= point_y <= 1.0):
         return None
-    if not np.all(np.isfinite(r_cam_ned)):
+    if not all(map(math.isfinite, r_cam_ned.ravel().tolist())):
         return None
     th = math.tan(math.radians(cam.hfov_deg) / 2.0)
     tv = math.tan(math.radians(cam.vfov_deg) / 2.0)
@@ -161,7 +164,7 @@ def image_point_to_measurement(
         if pp is None or pm is None:
             return None  # so close to the horizon that one sigma leaves the ground
         jac[:, col] = [(pp[0] - pm[0]) / 2.0, (pp[1] - pm[1]) / 2.0]
-    cov = jac @ jac.T  # J already carries one sigma per column
+    cov = jac.dot(jac.T)  # J already carries one sigma per column
     return Measurement(t_s, float(p0[0]), float(p0[1]), cov_pos=cov, vel=None, cov_vel=None)
 
 
