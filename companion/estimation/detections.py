@@ -24,6 +24,9 @@ that booted with the autopilot is a few seconds off it, which no window can tell
 delay. A SenderClock dates each beacon by its arrival (the same latency rule), with the
 sender's stamps giving only the spacing between its messages, or by its stamp when the stamps
 are never more than the latency behind their arrival (see SenderClock.capture_time).
+
+Products of 2-D arrays are ``a.dot(b)``, as in companion.estimation.filters (the same numbers
+as ``@``, without its dispatch).
 """
 
 from __future__ import annotations
@@ -75,7 +78,7 @@ def _rot_x(a: float) -> np.ndarray:
 
 def body_to_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
     """Rotation of a body FRD vector into NED (aerospace ZYX Euler angles)."""
-    return _rot_z(yaw_rad) @ _rot_y(pitch_rad) @ _rot_x(roll_rad)
+    return _rot_z(yaw_rad).dot(_rot_y(pitch_rad)).dot(_rot_x(roll_rad))
 
 
 def quaternion_to_matrix(q: tuple[float, float, float, float]) -> np.ndarray:
@@ -96,8 +99,8 @@ def quaternion_to_matrix(q: tuple[float, float, float, float]) -> np.ndarray:
 
 def camera_to_ned_fixed(pose: VehiclePose, cam: CameraConfig) -> np.ndarray:
     """Camera-to-NED rotation of a camera bolted to the airframe at (pan, tilt down)."""
-    mount = _rot_z(math.radians(cam.pan_deg)) @ _rot_y(-math.radians(cam.tilt_deg))
-    return body_to_ned(pose.roll_rad, pose.pitch_rad, pose.yaw_rad) @ mount
+    mount = _rot_z(math.radians(cam.pan_deg)).dot(_rot_y(-math.radians(cam.tilt_deg)))
+    return body_to_ned(pose.roll_rad, pose.pitch_rad, pose.yaw_rad).dot(mount)
 
 
 def camera_to_ned_gimbal(
@@ -109,7 +112,7 @@ def camera_to_ned_gimbal(
     heading unless it is in the earth frame.
     """
     r = quaternion_to_matrix(q)
-    return r if yaw_in_earth_frame else _rot_z(vehicle_yaw_rad) @ r
+    return r if yaw_in_earth_frame else _rot_z(vehicle_yaw_rad).dot(r)
 
 
 def _ground_point(

@@ -153,6 +153,12 @@ def _valid_cov(c: object) -> bool:
         return False
     if abs(float(c[0, 1]) - float(c[1, 0])) > 1e-9 * (1.0 + float(np.abs(c).max())):
         return False
+    a, b, d = float(c[0, 0]), float(c[1, 0]), float(c[1, 1])
+    if c.dtype == np.float64 and 1e-100 < a < 1e100 and 1e-100 < d < 1e100 and a * d - b * b > 1e-9 * a * d:
+        # positive definite by a margin that no rounding closes (no value near under- or
+        # overflow), so Cholesky would succeed: it is left the cases near singular or extreme
+        # (its wrapper is most of a detection's check)
+        return True
     try:
         np.linalg.cholesky(c)
     except np.linalg.LinAlgError:
