@@ -170,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     loop_s = cpu_s - (owners["plant"] + owners["app"]) / 1e9
     split = {**{k: owners[k] / 1e9 for k in ("app", "plant")}, "loop": loop_s, "waiting": wall_s - cpu_s}
     print("  wall time per simulated second: " + ", ".join(
-        f"{k} {1e3 * v / r['duration_s']:.0f} ms" for k, v in split.items()
+        f"{k} {1e3 * v / r['duration_s']:.1f} ms" for k, v in split.items()
     ))  # fmt: skip
     print(f"  {'part (inclusive)':46s} {'us/step':>8s} {'calls':>7s} {'us/call':>8s}")
     for _, _, key in () if args.split_only else PARTS:
