@@ -24,6 +24,9 @@ that booted with the autopilot is a few seconds off it, which no window can tell
 delay. A SenderClock dates each beacon by its arrival (the same latency rule), with the
 sender's stamps giving only the spacing between its messages, or by its stamp when the stamps
 are never more than the latency behind their arrival (see SenderClock.capture_time).
+
+Products of 2-D arrays are ``a.dot(b)``, as in companion.estimation.filters (the same numbers
+as ``@``, without its dispatch).
 """
 
 from __future__ import annotations
@@ -75,7 +78,7 @@ def _rot_x(a: float) -> np.ndarray:
 
 def body_to_ned(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np.ndarray:
     """Rotation of a body FRD vector into NED (aerospace ZYX Euler angles)."""
-    return _rot_z(yaw_rad) @ _rot_y(pitch_rad) @ _rot_x(roll_rad)
+    return _rot_z(yaw_rad).dot(_rot_y(pitch_rad)).dot(_rot_x(roll_rad))
 
 
 def quaternion_to_matrix(q: tuple[float, float, float, float]) -> np.ndarray:
@@ -96,8 +99,8 @@ def quaternion_to_matrix(q: tuple[float, float, float, float]) -> np.ndarray:
 
 def camera_to_ned_fixed(pose: VehiclePose, cam: CameraConfig) -> np.ndarray:
     """Camera-to-NED rotation of a camera bolted to the airframe at (pan, tilt down)."""
-    mount = _rot_z(math.radians(cam.pan_deg)) @ _rot_y(-math.radians(cam.tilt_deg))
-    return body_to_ned(pose.roll_rad, pose.pitch_rad, pose.yaw_rad) @ mount
+    mount = _rot_z(math.radians(cam.pan_deg)).dot(_rot_y(-math.radians(cam.tilt_deg)))
+    return body_to_ned(pose.roll_rad, pose.pitch_rad, pose.yaw_rad).dot(mount)
 
 
 def camera_to_ned_gimbal(
@@ -109,22 +112,25 @@ def camera_to_ned_gimbal(
     heading unless it is in the earth frame.
     """
     r = quaternion_to_matrix(q)
-    return r if yaw_in_earth_frame else _rot_z(vehicle_yaw_rad) @ r
+    return r if yaw_in_earth_frame else _rot_z(vehicle_yaw_rad).dot(r)
 
 
 def _ground_point(
     u: float, v: float, r_cam_ned: np.ndarray, pose: VehiclePose, ground_down_m: float
 ) -> tuple[float, float] | None:
     """Where the ray through normalised image-plane coordinates (u, v) meets the ground."""
-    ray = r_cam_ned @ np.array([1.0, u, v])
-    ray /= np.linalg.norm(ray)
+    # np.linalg.norm's arithmetic (the dot's square root) without its wrapper: a third of the cost
+    ray = r_cam_ned.dot((1.0, u, v))
+    norm = math.sqrt(ray.dot(ray))
+    x, y, z = ray.tolist()
+    ray_n, ray_e, ray_d = x / norm, y / norm, z / norm
     height = ground_down_m - pose.down_m
-    if ray[2] < MIN_RAY_DOWN or height <= 0.0:
+    if ray_d < MIN_RAY_DOWN or height <= 0.0:
         return None
-    t = height / ray[2]
+    t = height / ray_d
     if t > MAX_RANGE_M:
         return None
-    return pose.north_m + t * ray[0], pose.east_m + t * ray[1]
+    return pose.north_m + t * ray_n, pose.east_m + t * ray_e
 
 
 def image_point_to_measurement(
@@ -141,7 +147,7 @@ def image_point_to_measurement(
         return None
     if not (0.0 <= point_x <= 1.0 and 0.0 <= point_y <= 1.0):
         return None
-    if not np.all(np.isfinite(r_cam_ned)):
+    if not all(map(math.isfinite, r_cam_ned.ravel().tolist())):
         return None
     th = math.tan(math.radians(cam.hfov_deg) / 2.0)
     tv = math.tan(math.radians(cam.vfov_deg) / 2.0)
@@ -161,7 +167,7 @@ def image_point_to_measurement(
         if pp is None or pm is None:
             return None  # so close to the horizon that one sigma leaves the ground
         jac[:, col] = [(pp[0] - pm[0]) / 2.0, (pp[1] - pm[1]) / 2.0]
-    cov = jac @ jac.T  # J already carries one sigma per column
+    cov = jac.dot(jac.T)  # J already carries one sigma per column
     return Measurement(t_s, float(p0[0]), float(p0[1]), cov_pos=cov, vel=None, cov_vel=None)
 
 

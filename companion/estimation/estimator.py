@@ -153,6 +153,12 @@ def _valid_cov(c: object) -> bool:
         return False
     if abs(float(c[0, 1]) - float(c[1, 0])) > 1e-9 * (1.0 + float(np.abs(c).max())):
         return False
+    a, b, d = float(c[0, 0]), float(c[1, 0]), float(c[1, 1])
+    if c.dtype == np.float64 and 1e-100 < a < 1e100 and 1e-100 < d < 1e100 and a * d - b * b > 1e-9 * a * d:
+        # positive definite by a margin that no rounding closes (no value near under- or
+        # overflow), so Cholesky would succeed: it is left the cases near singular or extreme
+        # (its wrapper is most of a detection's check)
+        return True
     try:
         np.linalg.cholesky(c)
     except np.linalg.LinAlgError:
@@ -239,14 +245,15 @@ def gate_statistic(bank: ImmTrack | CtrvTrack, z: Vector, R: Matrix, gate: float
     d2 = math.inf
     for zp, S in bank.mode_innovations(z.size == 4, R):
         y = z - zp
-        d2 = min(d2, float(y @ np.linalg.solve(S, y)))
+        d2 = min(d2, float(y.dot(np.linalg.solve(S, y))))
         if d2 <= gate:
             break
     return d2
 
 
 def _finite(x: Vector, P: Matrix) -> bool:
-    return bool(np.isfinite(x).all() and np.isfinite(P).all())  # the methods: half np.all's cost
+    # math.isfinite over the values: a third of np.isfinite's cost on arrays this small
+    return all(map(math.isfinite, x.tolist())) and all(map(math.isfinite, P.ravel().tolist()))
 
 
 class TargetEstimator:
@@ -367,7 +374,7 @@ class TargetEstimator:
         zp, S = bank.innovation(z.size == 4, R)
         y = z - zp
         far = float(np.hypot(*y[:2])) > self.params.reinit_distance_m
-        return float(y @ np.linalg.solve(S, y)), far
+        return float(y.dot(np.linalg.solve(S, y))), far
 
     def _confirm_new(self, track: _Track, z: Vector, R: Matrix, t_s: float) -> str:
         """A detection the track did not take: to the candidates (companion.estimation.
@@ -417,22 +424,16 @@ class TargetEstimator:
         age_s = t_s - track.t_s
         is_lost = track_lost(self.params, age_s, pos_sigma)
         heading_valid = self._heading_valid(xp, Pp) and not is_lost
-        heading = float(xp[PSI])
-        slow = xp[V] < p.min_speed_m_s
+        north, east, heading, speed, omega = xp.tolist()
+        slow = speed < p.min_speed_m_s
         # only a slow target's course is noise; a moving one keeps the filter's, flagged
         if slow and track.held_heading_rad is not None:
             heading = track.held_heading_rad
         # R_t = v/omega -> 0 with a stopped target would make the law's g equal omega_t
         limit = p.max_yaw_rate_rad_s  # np.clip's value in floats: a tenth of its cost
-        yaw_rate = 0.0 if slow else min(max(float(xp[OMEGA]), -limit), limit)
+        yaw_rate = 0.0 if slow else min(max(omega, -limit), limit)
         quality = track_quality(p, age_s, pos_sigma)
-        target = TargetState(
-            north=float(xp[0]),
-            east=float(xp[1]),
-            heading=heading,
-            speed=float(xp[V]),
-            yaw_rate=yaw_rate,
-        )
+        target = TargetState(north=north, east=east, heading=heading, speed=speed, yaw_rate=yaw_rate)
         return Estimate(
             t_s=t_s,
             target=target,
