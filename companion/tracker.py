@@ -309,7 +309,6 @@ class Tracker:
         height_m = self.home_down_m() - pose.down_m
         step, said = self.control.step(mode, est, mm.search(), lp, pose, dt_s, height_m)
         out += said + self._too_fast(lp.t_s, step)
-        out.append(step.setpoint)
         self.last_setpoint, self.last_send_s = step.setpoint, now_s
         self.counters.setpoints += 1
         if mm.stream_start_t_s is None:
@@ -319,7 +318,9 @@ class Tracker:
             lp.t_s, lp.time_boot_ms, mm.mode.value, pose, step, mm.engaged, self.control.law_can_fall_back
         )
         out += self._point_gimbal(lp.t_s, pose, step, height_m)
-        return out + self.report.summary_notice(lp.t_s, mm.mode.value)
+        # The setpoint last: a lockstep plant steps once it has it, so the step's other
+        # messages (the gimbal's point) must be on the wire before it.
+        return [*out, *self.report.summary_notice(lp.t_s, mm.mode.value), step.setpoint]
 
     def _too_fast(self, t_s: float, step: Step) -> list[Action]:
         """A car faster than the vehicle may fly, for TOO_FAST_FOR_S on end (not one noisy
