@@ -1,19 +1,21 @@
 """``--plant models``: the app's Tracker flown on sim_bridge's World, the MAVLink wire left out.
 
-What `companion demo` does over UDP in lockstep, without sockets or codecs. The Tracker is the
-app's (the configuration given, the estimator `make_estimator` builds or a substitute behind
-its interface, engage on). Each plant step k at t_k it gets what the app's backend would decode
-from what sim_bridge.server sends, in the server's order: the detections due (an image or geo
-detection after the GIMBAL_DEVICE_ATTITUDE_STATUS that dates it), then the streams due
-(HEARTBEAT, HOME_POSITION, the gimbal status, ATTITUDE, LOCAL_POSITION_NED last, which the
-tracker answers). Its actions are carried out on the World as the server carries out the
-messages, at t_k (lockstep: the answer arrives before the plant steps): Setpoint ->
-``offer_setpoint`` of a BODY_NED 0x05C7 setpoint; RequestMode -> the flavour's DO_SET_MODE,
-a refusal retried after command_timeout_s as the backend does; GimbalPoint -> the gimbal. Then
-the World steps. The tracker's wall clock is plant time, so a run is a pure function of its
-inputs. Scenario events (link drops, takeovers, freezes) are the MAVLink plant's alone.
+What `companion demo` does over UDP in lockstep, without sockets or codecs, to the last bit.
+The Tracker is the app's (the configuration given, the estimator `make_estimator` builds or a
+substitute behind its interface, engage on). Each plant step k at t_k it gets what the app's
+backend would decode from what sim_bridge.server sends, in the server's order: the detections
+due (an image or geo detection after the GIMBAL_DEVICE_ATTITUDE_STATUS that dates it), then
+the streams due at the rates the app asks for (HEARTBEAT, HOME_POSITION, the gimbal status,
+ATTITUDE, LOCAL_POSITION_NED last, which the tracker answers), every float field rounded to
+float32 as the wire carries it. Its actions are carried out on the World as the server carries
+out the messages, at t_k (lockstep: the answer arrives before the plant steps): Setpoint ->
+``offer_setpoint`` of a BODY_NED 0x05C7 setpoint; GimbalPoint -> the gimbal; RequestMode ->
+the flavour's DO_SET_MODE, read by the plant one step later (the backend sends it from a task,
+after the answer), a refusal retried after command_timeout_s as the backend does. Then the
+World steps. The tracker's clock is the vehicle's, as the app's in lockstep: the stamp of the
+last state. A run is a pure function of its inputs. Scenario events (link drops, takeovers,
+freezes) are the MAVLink plant's alone.
 """
-
 from __future__ import annotations
 
 import math
@@ -28,11 +30,14 @@ from companion.config import Config
 from companion.estimation.estimator import TargetSource
 from companion.mavlink.decode import gimbal_yaw_in_earth_frame
 from companion.mavlink.flavours import flavour_named, vehicle_mode
+from companion.mavlink.pymavlink_backend import stream_intervals
 from companion.mavlink.wire import (
     GIMBAL_POINT_FLAGS,
     MAV_FRAME_BODY_NED,
     RESULT_NAMES,
     TYPE_MASK_VEL_YAWRATE,
+    float32,
+    mavlink2,
 )
 from companion.tracker import Tracker
 from companion.tracking.modes import Mode
@@ -56,18 +61,24 @@ _GIMBAL_YAW_IN_EARTH_FRAME = gimbal_yaw_in_earth_frame(mavlink.GIMBAL_DEVICE_FLA
 @dataclass(frozen=True, slots=True)
 class StreamSchedule:
     """The flavour's state stream (its send period and stamps, sim_bridge.autopilot.timing) and,
-    per tracked stream, every how many sends it goes out, as the server schedules them."""
+    per tracked stream, every how many sends it goes out, as the server schedules them: at its
+    default interval, or at the rate the app's backend asks for at the autopilot's first
+    HEARTBEAT (SET_MESSAGE_INTERVAL, pymavlink_backend.stream_intervals; HOME_POSITION at 1 Hz
+    instead of the plant's 0.5). The request is answered within the first steps, before any
+    of these streams is due again, so it holds from step 0."""
 
     timing: StreamTiming
     every_steps: tuple[tuple[str, int], ...]  # in the server's send order, the state last
 
     @classmethod
-    def of_plant(cls, autopilot: str) -> StreamSchedule:
+    def of_plant(cls, autopilot: str, cfg: Config) -> StreamSchedule:
         timing = FLAVOURS[autopilot].stream_timing
         period = timing.send_period_s
-        return cls(
-            timing, tuple((name, max(1, round(DEFAULT_STREAMS_S[name] / period))) for name in TRACKED_STREAMS)
-        )
+        interval_s = dict(DEFAULT_STREAMS_S)
+        for msg_id, rate_hz in stream_intervals(cfg).items():
+            interval_s[mavlink2.mavlink_map[msg_id].msgname] = 1.0 / rate_hz
+        every = tuple((name, max(1, round(interval_s[name] / period))) for name in TRACKED_STREAMS)
+        return cls(timing, every)
 
     def due(self, k: int) -> list[str]:
         """The streams step k sends (every stream goes out at step 0)."""
@@ -97,15 +108,22 @@ class ModelPlant:
         self.scenario = scenario
         self.cfg = cfg
         self.world = World(scenario, autopilot, start_airborne=True)
-        self.schedule = StreamSchedule.of_plant(autopilot)
+        self.schedule = StreamSchedule.of_plant(autopilot, cfg)
         self.tracker = Tracker(cfg, make_source(self.target_at), engage=True)
         self.flavour = flavour_named(autopilot)  # the plant's, as the backend's decoder finds it
         self.on_sample = on_sample
         self.setpoints = 0
         self.refused: dict[str, int] = {}
         self.hold_steps = 0
+        # The app's clock in lockstep (companion.clocks.VehicleClock): the stamp of the last
+        # state, so what comes before a step's state is read at the previous state's time.
+        self.vehicle_s = 0.0
         self._truths: deque[TargetTruth] = deque([self.world.target.state])
         self._retries: list[_Retry] = []
+        # DO_SET_MODE sent, not yet read by the plant: the backend sends a command from a task,
+        # after the setpoint that answers the state, so a lockstep plant has stepped when it
+        # reads it; it is carried out at the next state, before that state's answer.
+        self._commands: list[tuple[str, int]] = []
 
     def target_at(self, t_s: float) -> TargetTruth:
         """The target's truth at the plant step nearest t_s (within the last TRUTH_HISTORY_S)."""
@@ -159,27 +177,32 @@ class ModelPlant:
             if name == "HEARTBEAT":
                 armed = bool(ap.base_mode() & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
                 hb = ev.Heartbeat(vehicle_mode(self.flavour, ap.custom_mode(), armed))
-                self._execute(tr.on_heartbeat(hb, t), t)
+                self._execute(tr.on_heartbeat(hb, self.vehicle_s), t)
             elif name == "HOME_POSITION":
                 hn, he = ap.home_ne
                 lat, lon, alt = w.geodetic(hn, he, 0.0)
                 lat, lon, alt = round(lat * 1e7) * 1e-7, round(lon * 1e7) * 1e-7, round(alt * 1000.0) * 1e-3
-                home = ev.HomePosition(lat, lon, alt, hn, he, 0.0)
+                home = ev.HomePosition(lat, lon, alt, *float32(hn, he, 0.0))
                 self._execute(tr.on_home(home), t)
             elif name == "GIMBAL_DEVICE_ATTITUDE_STATUS" and self.scenario.camera.gimbal:
-                q = vehicle_frame_quaternion(st.roll, st.pitch, pose.pan, pose.tilt)
+                q = float32(*vehicle_frame_quaternion(st.roll, st.pitch, pose.pan, pose.tilt))
                 self._execute(tr.on_gimbal(ev.GimbalAttitude(ms * 1e-3, q, _GIMBAL_YAW_IN_EARTH_FRAME)), t)
             elif name == "ATTITUDE":
                 att_s = round(self.schedule.timing.attitude_time_s(k) * 1000.0) * 1e-3
-                self._execute(tr.on_attitude(ev.Attitude(att_s, st.roll, st.pitch, st.yaw)), t)
+                self._execute(tr.on_attitude(ev.Attitude(att_s, *float32(st.roll, st.pitch, st.yaw))), t)
             else:
                 vd = ap.reported_vd_m_s  # what the autopilot believes, as LOCAL_POSITION_NED says
-                lp = ev.LocalPosition(ms * 1e-3, ms, st.north, st.east, st.down, st.vn, st.ve, vd)
-                self._execute(tr.on_local_position(lp, t), t)
-        for retry in [r for r in self._retries if r.t_s <= t + 1e-9]:
+                lp = ev.LocalPosition(ms * 1e-3, ms, *float32(st.north, st.east, st.down, st.vn, st.ve, vd))
+                self.vehicle_s = max(self.vehicle_s, lp.t_s)
+                answer = tr.on_local_position(lp, self.vehicle_s)
+                sent, self._commands = self._commands, []
+                for kind, attempt in sent:
+                    self._request_mode(kind, attempt, t)
+                self._execute(answer, t)
+        for retry in [r for r in self._retries if r.t_s <= self.vehicle_s + 1e-9]:
             self._retries.remove(retry)
-            self._request_mode(retry.kind, retry.attempt, t)
-        self._execute(tr.on_timer(t), t)
+            self._commands.append((retry.kind, retry.attempt))
+        self._execute(tr.on_timer(self.vehicle_s), t)
 
     def _detection(self, det: Detection, t: float) -> None:
         w, tr = self.world, self.tracker
@@ -187,19 +210,21 @@ class ModelPlant:
         e: ev.ImageDetection | ev.GeoDetection | ev.FollowTarget
         if det.source == "follow_target":
             lat, lon, alt = w.geodetic(det.north, det.east, det.down)
-            var = det.sigma**2
-            vel = (det.vn, det.ve, det.vd)
-            e = ev.FollowTarget(ms, round(lat * 1e7), round(lon * 1e7), alt, vel, (var, var, var))
+            alt, *vel_cov = float32(alt, det.vn, det.ve, det.vd, *(det.sigma**2,) * 3)
+            vel, cov = (vel_cov[0], vel_cov[1], vel_cov[2]), (vel_cov[3], vel_cov[4], vel_cov[5])
+            e = ev.FollowTarget(ms, round(lat * 1e7), round(lon * 1e7), alt, vel, cov)
         else:
             if self.scenario.camera.gimbal:  # the gimbal status sent just before the capture
-                q = vehicle_frame_quaternion(det.roll, det.pitch, det.pan, det.tilt)
+                q = float32(*vehicle_frame_quaternion(det.roll, det.pitch, det.pan, det.tilt))
                 self._execute(tr.on_gimbal(ev.GimbalAttitude(ms * 1e-3, q, _GIMBAL_YAW_IN_EARTH_FRAME)), t)
             if det.source == "image":
-                e = ev.ImageDetection(det.point_x, det.point_y)
+                e = ev.ImageDetection(*float32(det.point_x, det.point_y))
             else:
                 lat, lon, alt = w.geodetic(det.north, det.east, det.down)
-                vel = (det.vn, det.ve, det.vd)
-                e = ev.GeoDetection(round(lat * 1e7), round(lon * 1e7), alt, det.sigma, vel, 0.5 * det.sigma)
+                alt, sigma, vn, ve, vd, vel_acc = float32(
+                    alt, det.sigma, det.vn, det.ve, det.vd, 0.5 * det.sigma
+                )
+                e = ev.GeoDetection(round(lat * 1e7), round(lon * 1e7), alt, sigma, (vn, ve, vd), vel_acc)
         self._execute(tr.on_detection(e), t)
 
     # ---- what the server does with the app's messages ------------------------------
@@ -209,37 +234,30 @@ class ModelPlant:
             if isinstance(a, act.Setpoint):
                 self.setpoints += 1
                 # The fields the backend sends (pymavlink_backend.send_setpoint).
-                sp = SetpointIn(
-                    MAV_FRAME_BODY_NED,
-                    TYPE_MASK_VEL_YAWRATE,
-                    0.0,
-                    0.0,
-                    0.0,
-                    a.vx,
-                    a.vy,
-                    a.vz,
-                    0.0,
-                    a.yaw_rate,
-                )
+                vx, vy, vz, yaw_rate = float32(a.vx, a.vy, a.vz, a.yaw_rate)
+                frame, mask = MAV_FRAME_BODY_NED, TYPE_MASK_VEL_YAWRATE
+                sp = SetpointIn(frame, mask, 0.0, 0.0, 0.0, vx, vy, vz, 0.0, yaw_rate)
                 refused = self.world.autopilot.offer_setpoint(sp, t)
                 if refused is not None:
                     self.refused[refused] = self.refused.get(refused, 0) + 1
             elif isinstance(a, act.RequestMode):
-                self._request_mode(a.kind, 0, t)
+                self._commands.append((a.kind, 0))
             elif isinstance(a, act.ReadParams):
                 self._answer_params(a.names, t)
             elif isinstance(a, act.RequestGimbalInformation) and self.scenario.camera.gimbal:
-                manager = ev.GimbalManager(COMPID_GIMBAL, *MANAGER_RANGES_RAD)
+                manager = ev.GimbalManager(COMPID_GIMBAL, *float32(*MANAGER_RANGES_RAD))
                 self._execute(self.tracker.on_gimbal_manager(manager), t)
             elif isinstance(a, act.GimbalPoint) and self.scenario.camera.gimbal:
-                self.world.gimbal.command(a.pitch_rad, a.yaw_rad, math.nan, math.nan, GIMBAL_POINT_FLAGS)
+                pitch, yaw = float32(a.pitch_rad, a.yaw_rad)
+                self.world.gimbal.command(pitch, yaw, math.nan, math.nan, GIMBAL_POINT_FLAGS)
 
     def _answer_params(self, names: tuple[str, ...], t: float) -> None:
         """PARAM_REQUEST_READ: a PARAM_VALUE for each name the autopilot has (the server's)."""
         params = self.world.autopilot.parameters()
         for name in names:
             if name in params:
-                self._execute(self.tracker.on_param(ev.ParamValue(name, params[name])), t)
+                (value,) = float32(params[name])
+                self._execute(self.tracker.on_param(ev.ParamValue(name, value)), t)
 
     def _request_mode(self, kind: str, attempt: int, t: float) -> None:
         """MAV_CMD_DO_SET_MODE with the flavour's params, as the backend sends and retries it."""
@@ -253,6 +271,6 @@ class ModelPlant:
         tc = tr.cfg.tracker
         if result == mavlink.MAV_RESULT_UNSUPPORTED or attempt >= tc.command_retries:
             failed = ev.CommandFailed(kind, RESULT_NAMES.get(result, str(result)))
-            self._execute(tr.handle(failed, t), t)
+            self._execute(tr.handle(failed, self.vehicle_s), t)
         else:
-            self._retries.append(_Retry(t + tc.command_timeout_s, kind, attempt + 1))
+            self._retries.append(_Retry(self.vehicle_s + tc.command_timeout_s, kind, attempt + 1))

@@ -8,6 +8,8 @@ MAVLINK20 environment variable once, when it is first imported.
 from __future__ import annotations
 
 import os
+import struct
+from functools import cache
 
 os.environ["MAVLINK20"] = "1"
 
@@ -39,6 +41,19 @@ RESULT_NAMES = {k: e.name.removeprefix("MAV_RESULT_") for k, e in _RESULTS.items
 RESULT_NAMES[6] = "CANCELLED"  # MAVLink's, newer than this pymavlink's dialect
 
 
+@cache
+def _float32s(n: int) -> struct.Struct:
+    return struct.Struct(f"<{n}f")
+
+
+def float32(*values: float) -> tuple[float, ...]:
+    """The values as a MAVLink float field carries them: rounded to float32 (IEEE single, to
+    nearest), back as Python floats. What the app decodes from the wire, for a path that
+    leaves the wire out (companion.evaluation.model_plant)."""
+    s = _float32s(len(values))
+    return s.unpack(s.pack(*values))
+
+
 def camera_command(a: CameraTrackPoint | CameraStopTracking) -> tuple[int, tuple[float, ...]]:
     """The COMMAND_LONG (command, params) of a camera action. Target camera id (param 4 of the
     track point, param 1 of the stop) 0: the component addressed is the camera."""
@@ -65,6 +80,7 @@ __all__ = [
     "RESULT_NAMES",
     "TYPE_MASK_VEL_YAWRATE",
     "camera_command",
+    "float32",
     "gimbal_take_command",
     "mavlink2",
     "mavutil",
