@@ -297,7 +297,8 @@ AGREEMENT_CASES = (("tight-circle", "px4", 25.0), ("swerve", "ardupilot", 26.0),
 
 def test_the_models_predict_the_app_flown_over_mavlink(tmp_path: Path) -> None:
     """--plant models against --plant mavlink (the app over UDP on the lockstep plant): within
-    20 % (or 0.5 m / 3 deg) on d-R RMS and max |e2|, as issue 13 asks of the whole suite."""
+    1 % (or 0.01 m / 0.1 deg / 0.1 point) on d-R RMS, in view and max |e2|, as issue 22 asks of
+    every law."""
     specs = []
     for name, autopilot, duration_s in AGREEMENT_CASES:
         text = (SUITE / f"{name}.toml").read_text(encoding="utf-8")
@@ -315,3 +316,23 @@ def test_the_models_predict_the_app_flown_over_mavlink(tmp_path: Path) -> None:
     assert table.count("| yes |") == 3 and "| px4 | tight-circle | paper | 5 | 0 |" in table
     md = (tmp_path / "out" / "results.md").read_text(encoding="utf-8")
     assert "| ardupilot | models |" in md and "| ardupilot | mavlink |" in md
+
+
+EVASIVE = SUITE.parent / "evasive"
+
+
+def test_the_predictive_law_flies_the_same_on_both_plants(tmp_path: Path) -> None:
+    """The held-out swerve at 8 m/s on ArduCopter, to just past the swerve, with the predictive
+    law: the models and the app over MAVLink within the agreement bound. Its plans hang on
+    every bit of their inputs (the wire's float32 fields, the gimbal's point and the mode
+    request in the step they reach the plant), so a difference in what either plant carries
+    out shows here first (5 % on d-R RMS before the models kept the wire's order)."""
+    text = (EVASIVE / "swerve-8ms.toml").read_text(encoding="utf-8")
+    cut = tmp_path / "swerve-8ms.toml"
+    cut.write_text(re.sub(r"(?m)^duration_s = .*$", "duration_s = 20.0", text, count=1), encoding="utf-8")
+    specs = [
+        RunSpec(str(cut), "predictive", 5.0, 0, "estimator", plant, "ardupilot")
+        for plant in evaluation.PLANTS
+    ]
+    (a,) = evaluation.agreement(evaluation.run_all(specs, jobs=1))
+    assert a.agrees, a

@@ -7,27 +7,36 @@ from dataclasses import dataclass, replace
 
 from companion.evaluation.runs import LIMIT, RunResult, RunSpec
 
-# Models predict the app when both agree this well (issue 13): relative, or absolute.
-AGREE_RELATIVE = 0.2
-AGREE_DISTANCE_M = 0.5
-AGREE_E2_DEG = 3.0
+# The models agree with the app (issue 22) when each measure is within AGREE_RELATIVE of the
+# app's value, or within its absolute floor where the value is near zero (a d-R RMS of 0.05 m,
+# an |e2| of 0.6 deg, an in-view share a hair under 1).
+AGREE_RELATIVE = 0.01
+AGREE_DISTANCE_M = 0.01
+AGREE_E2_DEG = 0.1
+AGREE_IN_VIEW = 0.001  # of the flight: 0.1 percentage point
 
 
 @dataclass(frozen=True, slots=True)
 class Agreement:
-    """One run flown on both plants: d-R RMS (m) and max |e2| (deg), models and app (mavlink)."""
+    """One run flown on both plants: d-R RMS (m), in view (fraction) and max |e2| (deg), each
+    as (models, app (mavlink))."""
 
     spec: RunSpec  # its plant field is "models"
     scenario: str
     distance_rms_m: tuple[float, float]
     e2_max_deg: tuple[float, float]
+    in_view: tuple[float, float]
 
     @property
     def agrees(self) -> bool:
-        """Within AGREE_RELATIVE of the app's value, or within the absolute bounds."""
+        """Within AGREE_RELATIVE of the app's value, or within the absolute floors."""
         return all(
             abs(a - b) <= max(AGREE_RELATIVE * abs(b), floor)
-            for (a, b), floor in ((self.distance_rms_m, AGREE_DISTANCE_M), (self.e2_max_deg, AGREE_E2_DEG))
+            for (a, b), floor in (
+                (self.distance_rms_m, AGREE_DISTANCE_M),
+                (self.e2_max_deg, AGREE_E2_DEG),
+                (self.in_view, AGREE_IN_VIEW),
+            )
         )
 
 
@@ -44,32 +53,40 @@ def agreement(results: Iterable[RunResult]) -> list[Agreement]:
                     m.scenario,
                     (m.distance_error_rms_m, app.distance_error_rms_m),
                     (m.e2_max_abs_deg, app.e2_max_abs_deg),
+                    (m.in_view_fraction, app.in_view_fraction),
                 )
             )
     return out
 
 
 def agreement_markdown(rows: Sequence[Agreement]) -> str:
-    bound = f"{100 * AGREE_RELATIVE:g} % or {AGREE_DISTANCE_M:g} m / {AGREE_E2_DEG:g} deg"
+    bound = (
+        f"{100 * AGREE_RELATIVE:g} % or {AGREE_DISTANCE_M:g} m / {AGREE_E2_DEG:g} deg / "
+        f"{100 * AGREE_IN_VIEW:g} point"
+    )
     lines = [
         f"| autopilot | scenario | law | airframe (m/s^2) | seed | d-R RMS models / app (m) "
-        f"| max \\|e2\\| models / app (deg) | within {bound} |",
-        "|---|---|---|---|---|---|---|---|",
+        f"| in view models / app (%) | max \\|e2\\| models / app (deg) | within {bound} |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for a in rows:
         s = a.spec
         lines.append(
             f"| {s.autopilot} | {a.scenario} | {s.law} | {s.max_accel_m_s2:g} | {s.seed} "
-            f"| {a.distance_rms_m[0]:.2f} / {a.distance_rms_m[1]:.2f} "
-            f"| {a.e2_max_deg[0]:.1f} / {a.e2_max_deg[1]:.1f} | {'yes' if a.agrees else 'NO'} |"
+            f"| {a.distance_rms_m[0]:.3f} / {a.distance_rms_m[1]:.3f} "
+            f"| {100 * a.in_view[0]:.1f} / {100 * a.in_view[1]:.1f} "
+            f"| {a.e2_max_deg[0]:.2f} / {a.e2_max_deg[1]:.2f} | {'yes' if a.agrees else 'NO'} |"
         )
     if rows:
         d = max(rows, key=lambda a: abs(a.distance_rms_m[0] - a.distance_rms_m[1]))
+        v = max(rows, key=lambda a: abs(a.in_view[0] - a.in_view[1]))
         e = max(rows, key=lambda a: abs(a.e2_max_deg[0] - a.e2_max_deg[1]))
         lines.append(
             f"\nLargest differences: d-R RMS {abs(d.distance_rms_m[0] - d.distance_rms_m[1]):.2g} m "
-            f"({d.scenario}, {d.spec.autopilot}), max |e2| {abs(e.e2_max_deg[0] - e.e2_max_deg[1]):.2g} deg "
-            f"({e.scenario}, {e.spec.autopilot}); {sum(a.agrees for a in rows)} of {len(rows)} "
-            "within the bound."
+            f"({d.scenario}, {d.spec.autopilot}, {d.spec.law}), in view "
+            f"{100 * abs(v.in_view[0] - v.in_view[1]):.2g} points ({v.scenario}, {v.spec.autopilot}, "
+            f"{v.spec.law}), max |e2| {abs(e.e2_max_deg[0] - e.e2_max_deg[1]):.2g} deg "
+            f"({e.scenario}, {e.spec.autopilot}, {e.spec.law}); {sum(a.agrees for a in rows)} of "
+            f"{len(rows)} within the bound."
         )
     return "\n".join(lines) + "\n"
