@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from companion import events as ev
-from companion.actions import CameraStopTracking, CameraTrackPoint, Notice, RequestMode, Setpoint
+from companion.actions import CameraStopTracking, CameraTrackPoint, GimbalPoint, Notice, RequestMode, Setpoint
 from companion.config import Config
 from companion.estimation.estimator import EstimatorParams, TargetEstimator
 from companion.tracker import Tracker
@@ -66,6 +66,24 @@ def test_streams_first_then_asks_for_offboard_after_one_second_of_tracking() -> 
     assert sum(isinstance(a, Setpoint) for a in actions) >= 45
     actions = fly(tr, 0.98, 1.3)
     assert RequestMode("offboard") in actions
+
+
+def test_the_setpoint_is_a_steps_last_action_so_a_lockstep_plant_has_the_rest_before_it_steps() -> None:
+    """A lockstep plant steps once the setpoint that answers its state is in: the gimbal's point
+    of the same step must be on the wire before it (the models point it before the step)."""
+    tr = make(gimbal="track")
+    answers = []
+    for k in range(100):
+        t = k * 0.02
+        if k % 50 == 0:
+            tr.on_heartbeat(hb(PX4_HOLD), t)
+        tr.on_attitude(ev.Attitude(t, 0.0, 0.0, 0.0))
+        if k % 3 == 0:
+            see_target(tr, t, 20.0 + 5.0 * t)
+        answers.append(tr.on_local_position(state(t), t))
+    steps = [a for a in answers if any(isinstance(x, Setpoint) for x in a)]
+    assert len(steps) == 100 and any(isinstance(x, GimbalPoint) for a in steps for x in a)
+    assert all(isinstance(a[-1], Setpoint) and sum(isinstance(x, Setpoint) for x in a) == 1 for a in steps)
 
 
 def test_setpoints_carry_the_state_stamp_and_stay_finite_and_in_limits() -> None:
