@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
 
 from companion.evaluation.runs import LIMIT, RunResult, RunSpec
@@ -78,15 +78,26 @@ def agreement_markdown(rows: Sequence[Agreement]) -> str:
             f"| {a.e2_max_deg[0]:.2f} / {a.e2_max_deg[1]:.2f} | {'yes' if a.agrees else 'NO'} |"
         )
     if rows:
-        d = max(rows, key=lambda a: abs(a.distance_rms_m[0] - a.distance_rms_m[1]))
-        v = max(rows, key=lambda a: abs(a.in_view[0] - a.in_view[1]))
-        e = max(rows, key=lambda a: abs(a.e2_max_deg[0] - a.e2_max_deg[1]))
         lines.append(
-            f"\nLargest differences: d-R RMS {abs(d.distance_rms_m[0] - d.distance_rms_m[1]):.2g} m "
-            f"({d.scenario}, {d.spec.autopilot}, {d.spec.law}), in view "
-            f"{100 * abs(v.in_view[0] - v.in_view[1]):.2g} points ({v.scenario}, {v.spec.autopilot}, "
-            f"{v.spec.law}), max |e2| {abs(e.e2_max_deg[0] - e.e2_max_deg[1]):.2g} deg "
-            f"({e.scenario}, {e.spec.autopilot}, {e.spec.law}); {sum(a.agrees for a in rows)} of "
-            f"{len(rows)} within the bound."
+            "\nLargest differences: "
+            + ", ".join(
+                _largest(rows, what, unit, pick)
+                for what, unit, pick in (
+                    ("d-R RMS", "m", lambda a: a.distance_rms_m),
+                    ("in view", "points", lambda a: (100 * a.in_view[0], 100 * a.in_view[1])),
+                    ("max |e2|", "deg", lambda a: a.e2_max_deg),
+                )
+            )
+            + f"; {sum(a.agrees for a in rows)} of {len(rows)} within the bound."
         )
     return "\n".join(lines) + "\n"
+
+
+def _largest(
+    rows: Sequence[Agreement], what: str, unit: str, pick: Callable[[Agreement], tuple[float, float]]
+) -> str:
+    """The largest difference of one measure, and the run it is in (none where all are equal)."""
+    a = max(rows, key=lambda r: abs(pick(r)[0] - pick(r)[1]))
+    diff = abs(pick(a)[0] - pick(a)[1])
+    where = f" ({a.scenario}, {a.spec.autopilot}, {a.spec.law})" if diff > 0.0 else ""
+    return f"{what} {diff:.2g} {unit}{where}"
