@@ -104,8 +104,8 @@ def test_feasibility_is_what_the_flavours_airframe_flies(short_suite: Path) -> N
 
 
 def test_the_models_fly_the_apps_tracker_with_its_engage_and_coast_rules(short_suite: Path) -> None:
-    """The tracker asks for OFFBOARD after 1 s of setpoints and PX4 takes it at the next state
-    (offboardCheck.cpp: a recent setpoint is all it needs); the app coasts up to coast_s before
+    """The tracker asks for OFFBOARD after 1 s of setpoints and PX4 takes it when it reads the
+    request (offboardCheck.cpp: a recent setpoint is all it needs); the app coasts up to coast_s before
     it holds."""
     path = str(short_suite / "short-straight.toml")
     sc = evaluation.scenario_for(RunSpec(path, "paper", 5.0, 0))
@@ -114,8 +114,9 @@ def test_the_models_fly_the_apps_tracker_with_its_engage_and_coast_rules(short_s
                        lambda truth_at: make_estimator(load_config(None)), samples.append)  # fmt: skip
     report = plant.run()
     offboard_at = next(s.t_s for s in samples if s.offboard)
-    # Asked at the 1.0 s state (k = 50), flown from the next one, stamped on PX4's 8 ms grid.
-    assert offboard_at == pytest.approx(PX4_SIH.state_time_s(51), abs=1e-9)
+    # Asked at the 1.0 s state (k = 50), read by the plant with the next state (the backend sends
+    # it after the answer), flown from the one after, stamped on PX4's 8 ms grid.
+    assert offboard_at == pytest.approx(PX4_SIH.state_time_s(52), abs=1e-9)
     assert report["tracker"]["transitions"][:2] == ["WAIT_VEHICLE->WAIT_TARGET", "WAIT_TARGET->TRACK"]
     assert report["setpoints_received"] == 601 and plant.tracker.engaged
 
