@@ -58,6 +58,9 @@ async def test_a_gcs_lists_and_sets_the_apps_parameters_and_the_flown_distance_f
     scenario = load_scenario(ROOT / "scenarios" / "straight.toml")
     scenario = replace(scenario, duration_s=40.0, settle_s=10.0)
     cfg = replace(paper_config(), law_name=law)
+    # In lockstep on the vehicle's clock: on the wall clock a loaded host's slow solves met the
+    # predictive law's solver_budget_ms guard and flew other steps (d 9.63 m at 15 s in make test)
+    cfg = replace(cfg, tracker=replace(cfg.tracker, clock="vehicle"))
     assert cfg.law.R == 10.0
     got: list[Any] = []  # PARAM_VALUE and STATUSTEXT from the app's component
     at: dict[str, float] = {}  # the true distance at a few plant times
