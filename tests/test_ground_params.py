@@ -18,6 +18,7 @@ from companion.config import Config, parse_config
 from companion.control import NAMES, make_controller
 from companion.control.law import LawParams
 from companion.control.limits import LimitParams
+from companion.control.tracking_qp import PredictiveParams
 from companion.errors import UsageError
 from companion.mavlink.decode import Decoder, addressed_to
 from companion.tracker import Tracker, make_estimator
@@ -148,9 +149,12 @@ def test_the_tracker_answers_and_its_law_flies_the_slewed_R() -> None:
 def test_every_law_flies_the_R_it_is_retuned_to(name: str) -> None:
     """A stopped car 12 m ahead: at R = 10 each law closes, retuned to R = 14 each opens."""
     own, car = OwnMotion(0.0, 0.0, 0.0, 0.0, 0.0), TargetState(12.0, 0.0, 0.0, 0.0, 0.0)
+    # No wall-clock guard on the predictive law's solver: on a loaded machine (make test) it
+    # stopped solves and the paper's law flew those steps (vx 0.08 at R = 10)
+    unhurried = PredictiveParams(solver_budget_ms=0.0)
     vx = {}
     for R in (10.0, 14.0):
-        ctl = make_controller(name, LawParams(R=10.0), LimitParams(), "px4")
+        ctl = make_controller(name, LawParams(R=10.0), LimitParams(), "px4", unhurried)
         ctl.retune(LawParams(R=R))
         for _ in range(100):
             out = ctl.step(own, car, 0.02)
