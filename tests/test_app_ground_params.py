@@ -58,6 +58,9 @@ async def test_a_gcs_lists_and_sets_the_apps_parameters_and_the_flown_distance_f
     scenario = load_scenario(ROOT / "scenarios" / "straight.toml")
     scenario = replace(scenario, duration_s=40.0, settle_s=10.0)
     cfg = replace(paper_config(), law_name=law)
+    # In lockstep on the vehicle's clock: on the wall clock a loaded host's slow solves met the
+    # predictive law's solver_budget_ms guard and flew other steps (d 9.63 m at 15 s in make test)
+    cfg = replace(cfg, tracker=replace(cfg.tracker, clock="vehicle"))
     assert cfg.law.R == 10.0
     got: list[Any] = []  # PARAM_VALUE and STATUSTEXT from the app's component
     at: dict[str, float] = {}  # the true distance at a few plant times
@@ -243,7 +246,9 @@ async def test_a_gcs_sets_the_follow_angle_and_the_vehicle_moves_round_the_car(l
                 at["d"].append(plant.truth.distance_m)
             t += 0.5
 
-    flight = await fly_relayed(scenario, replace(paper_config(), law_name=law), gcs)
+    cfg = replace(paper_config(), law_name=law)
+    cfg = replace(cfg, tracker=replace(cfg.tracker, clock="vehicle"))  # as above: no solver guard
+    flight = await fly_relayed(scenario, cfg, gcs)
     print(f"{law}: " + ", ".join(f"{k} {min(v):.1f}..{max(v):.1f}" for k, v in at.items()))
     assert flight.rc == 0
     assert all(abs(a - 90.0) > 45.0 for a in at["before"]), at  # the bearing left free: elsewhere

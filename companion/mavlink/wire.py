@@ -8,6 +8,8 @@ MAVLINK20 environment variable once, when it is first imported.
 from __future__ import annotations
 
 import os
+import struct
+from functools import cache
 
 os.environ["MAVLINK20"] = "1"
 
@@ -38,6 +40,19 @@ _RESULTS = mavlink2.enums["MAV_RESULT"]
 _END = mavlink2.MAV_RESULT_ENUM_END
 RESULT_NAMES = {k: e.name.removeprefix("MAV_RESULT_") for k, e in _RESULTS.items() if k != _END}
 RESULT_NAMES[6] = "CANCELLED"  # MAVLink's, newer than this pymavlink's dialect
+
+
+@cache
+def _float32s(n: int) -> struct.Struct:
+    return struct.Struct(f"<{n}f")
+
+
+def float32(*values: float) -> tuple[float, ...]:
+    """The values as a MAVLink float field carries them: rounded to float32 (IEEE single, to
+    nearest), back as Python floats. What the app decodes from the wire, for a path that
+    leaves the wire out (companion.evaluation.model_plant)."""
+    s = _float32s(len(values))
+    return s.unpack(s.pack(*values))
 
 
 def camera_command(a: CameraTrackPoint | CameraStopTracking) -> tuple[int, tuple[float, ...]]:
@@ -71,6 +86,7 @@ __all__ = [
     "RESULT_NAMES",
     "TYPE_MASK_VEL_YAWRATE",
     "camera_command",
+    "float32",
     "gimbal_take_command",
     "mavlink2",
     "mavutil",
