@@ -181,6 +181,16 @@ async def px4_plant(client_port: int, **kw: Any) -> Plant:
 
 
 @asynccontextmanager
+async def mavsdk_ground_station(port: int) -> AsyncIterator[System]:
+    """MAVSDK as a ground station listening on 127.0.0.1:port, and the autopilot it found there."""
+    async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as ms:
+        await ms.add_any_connection(f"udpin://127.0.0.1:{port}")
+        system = await ms.first_autopilot(10.0)
+        assert system is not None
+        yield system
+
+
+@asynccontextmanager
 async def mavsdk_on_plant(scenario: Scenario, **cfg: Any) -> AsyncIterator[tuple[Plant, System]]:
     """The plant (PlantConfig's keywords) running on a free port, and the autopilot MAVSDK found
     there as a ground station; the plant stopped at the end."""
@@ -189,10 +199,7 @@ async def mavsdk_on_plant(scenario: Scenario, **cfg: Any) -> AsyncIterator[tuple
     await plant.start()
     run = asyncio.create_task(plant.run_until_done())
     try:
-        async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as ms:
-            await ms.add_any_connection(f"udpin://127.0.0.1:{port}")
-            system = await ms.first_autopilot(10.0)
-            assert system is not None
+        async with mavsdk_ground_station(port) as system:
             yield plant, system
     finally:
         run.cancel()

@@ -14,8 +14,7 @@ from dataclasses import replace
 from typing import Any
 
 import pytest
-from mavlink_peer import free_udp_port
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+from mavlink_peer import free_udp_port, mavsdk_ground_station
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.plugins.param import ParamError, ParamResult, ProtocolVersion
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -78,10 +77,7 @@ async def test_mavsdk_param_plugin_reads_and_sets_the_apps_parameters(
     router = Router(app.backend.vehicle.transport.local_address[1], gcs_port)  # type: ignore[attr-defined]
     router_task = asyncio.create_task(router.run())
     try:
-        async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as ms:
-            await ms.add_any_connection(f"udpin://127.0.0.1:{gcs_port}")
-            system = await ms.first_autopilot(10.0)
-            assert system is not None
+        async with mavsdk_ground_station(gcs_port) as system:
             param = ParamAsync(system)
             # MAVSDK's ParamImpl::select_component sets the component, then returns
             # Result::Unknown whatever happens (MAVSDK's source): that one is not a failure.

@@ -37,19 +37,17 @@ from numpy.typing import NDArray
 from companion.estimation.motion_models import (
     OMEGA,
     PSI,
-    VE,
-    VN,
-    E,
     Matrix,
-    N,
     V,
     Vector,
     cartesian_process_noise,
+    cartesian_process_noise_terms,
     cartesian_to_polar,
     ct_transition_lists,
     ctrv_process_noise,
     ctrv_transition,
     cv_transition_matrix,
+    noise_powers,
     polar_to_cartesian,
     wrap_angle,
 )
@@ -223,25 +221,20 @@ class ImmTrack:
         return x0, P0
 
     def _process_noise_terms(self) -> Matrix:
-        """Each mode's Q (cartesian_process_noise with its PSDs; CV's omega variance fixed) as
-        the coefficients of (T^3/3, T^2/2, T, 1), one row per entry of the (n, 5, 5) stack."""
+        """Each mode's Q (cartesian_process_noise_terms with its PSDs, and CV's fixed omega
+        variance as a constant term) as coefficients of (T^3/3, T^2/2, T, 1), one row per entry
+        of the (n, 5, 5) stack."""
         n = self.noise
-        accel_psds = (n.cv_accel_psd_m2_s3,) + (n.ct_accel_psd_m2_s3,) * len(n.ct_yaw_accel_psd_rad2_s3)
-        C = np.zeros((len(accel_psds), 5, 5, 4))
-        for j, q in enumerate(accel_psds):
-            for pos, vel in ((N, VN), (E, VE)):
-                C[j, pos, pos, 0] = q
-                C[j, pos, vel, 1] = C[j, vel, pos, 1] = q
-                C[j, vel, vel, 2] = q
-        C[1:, OMEGA, OMEGA, 2] = n.ct_yaw_accel_psd_rad2_s3
+        modes = [cartesian_process_noise_terms(n.cv_accel_psd_m2_s3, 0.0)]
+        modes += [cartesian_process_noise_terms(n.ct_accel_psd_m2_s3, q) for q in n.ct_yaw_accel_psd_rad2_s3]
+        C = np.concatenate((np.stack(modes), np.zeros((len(modes), 5, 5, 1))), axis=3)
         C[0, OMEGA, OMEGA, 3] = n.cv_omega_sigma_rad_s**2
         return C.reshape(-1, 4)
 
     def _process_noise(self, dt_s: float) -> NDArray[np.float64]:
         """Each mode's Q at dt_s: one product with the terms, not a Q built entry by entry
-        (a third of the cost); each entry has one term, so the same numbers."""
-        T = dt_s
-        return self._q_terms.dot(np.array((T**3 / 3.0, T**2 / 2.0, T, 1.0))).reshape(-1, 5, 5)
+        (a third of the cost); each entry has one term, so cartesian_process_noise's numbers."""
+        return self._q_terms.dot(np.append(noise_powers(dt_s), 1.0)).reshape(-1, 5, 5)
 
     def innovation(self, with_velocity: bool, R: Matrix) -> tuple[Vector, Matrix]:
         k = 4 if with_velocity else 2  # H = measurement_matrix(with_velocity): the first k states

@@ -79,21 +79,32 @@ def cv_transition_matrix(dt_s: float) -> Matrix:
     return F
 
 
+def cartesian_process_noise_terms(accel_psd_m2_s3: float, yaw_accel_psd_rad2_s3: float) -> np.ndarray:
+    """cartesian_process_noise as coefficients: Q(T) = terms.dot(noise_powers(T)), (5, 5, 3).
+    Each entry has one term, so a stack of them gives each mode's Q in one product."""
+    C = np.zeros((5, 5, 3))
+    q = accel_psd_m2_s3
+    for pos, vel in ((N, VN), (E, VE)):
+        C[pos, pos, 0] = q
+        C[pos, vel, 1] = C[vel, pos, 1] = q
+        C[vel, vel, 2] = q
+    C[OMEGA, OMEGA, 2] = yaw_accel_psd_rad2_s3
+    return C
+
+
+def noise_powers(dt_s: float) -> Vector:
+    """(T^3/3, T^2/2, T): what cartesian_process_noise_terms' coefficients multiply."""
+    T = dt_s
+    return np.array((T**3 / 3.0, T**2 / 2.0, T))
+
+
 def cartesian_process_noise(dt_s: float, accel_psd_m2_s3: float, yaw_accel_psd_rad2_s3: float) -> Matrix:
     """White-noise acceleration on (north, east) and white-noise yaw acceleration on omega.
 
     With ``yaw_accel_psd_rad2_s3`` the omega variance grows by psd * T (a random walk); the
     CV mode passes a tiny value only to keep its P positive definite.
     """
-    T = dt_s
-    Q = np.zeros((5, 5))
-    q = accel_psd_m2_s3
-    for pos, vel in ((N, VN), (E, VE)):
-        Q[pos, pos] = q * T**3 / 3.0
-        Q[pos, vel] = Q[vel, pos] = q * T**2 / 2.0
-        Q[vel, vel] = q * T
-    Q[OMEGA, OMEGA] = yaw_accel_psd_rad2_s3 * T
-    return Q
+    return cartesian_process_noise_terms(accel_psd_m2_s3, yaw_accel_psd_rad2_s3).dot(noise_powers(dt_s))
 
 
 def ctrv_transition(x: Vector, dt_s: float) -> Vector:
