@@ -222,8 +222,13 @@ def follow_angle_deg(plant: Plant) -> float:
     return math.degrees(math.remainder(beta - car.heading, 2.0 * math.pi))
 
 
-@pytest.mark.parametrize("law", ["paper", "predictive"])
-async def test_a_gcs_sets_the_follow_angle_and_the_vehicle_moves_round_the_car(law: str) -> None:
+@pytest.mark.parametrize(
+    ("law", "autopilot"),
+    [("paper", "px4"), ("predictive", "px4"), ("paper-plus", "px4"), ("predictive", "ardupilot")],
+)
+async def test_a_gcs_sets_the_follow_angle_and_the_vehicle_moves_round_the_car(
+    law: str, autopilot: str
+) -> None:
     """TRK_FA_K 0 -> 0.5 and TRK_FA 180 -> 90 on the straight: from where the law left it
     (behind the car, or behind and to its left) to its right, at the distance, the car in view."""
     scenario = replace(load_scenario(ROOT / "scenarios" / "straight.toml"), duration_s=40.0, settle_s=10.0)
@@ -248,8 +253,8 @@ async def test_a_gcs_sets_the_follow_angle_and_the_vehicle_moves_round_the_car(l
 
     cfg = replace(paper_config(), law_name=law)
     cfg = replace(cfg, tracker=replace(cfg.tracker, clock="vehicle"))  # as above: no solver guard
-    flight = await fly_relayed(scenario, cfg, gcs)
-    print(f"{law}: " + ", ".join(f"{k} {min(v):.1f}..{max(v):.1f}" for k, v in at.items()))
+    flight = await fly_relayed(scenario, cfg, gcs, autopilot=autopilot)
+    print(f"{law} on {autopilot}: " + ", ".join(f"{k} {min(v):.1f}..{max(v):.1f}" for k, v in at.items()))
     assert flight.rc == 0
     assert all(abs(a - 90.0) > 45.0 for a in at["before"]), at  # the bearing left free: elsewhere
     assert all(abs(a - 90.0) < 10.0 for a in at["after"]), at
