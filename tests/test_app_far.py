@@ -79,9 +79,9 @@ def config(autopilot: str, law_name: str) -> Config:
 
 
 async def fly_and_judge(
-    tmp_path: Path, autopilot: str, law_name: str, scenario: Scenario, **kw: object
+    tmp_path: Path, autopilot: str, law_name: str, scenario: Scenario, cfg: Config | None = None, **kw: object
 ) -> FlightResult:
-    cfg = config(autopilot, law_name)
+    cfg = cfg or config(autopilot, law_name)
     result = await fly(Flight(scenario, cfg, autopilot, log_dir=tmp_path, **kw))  # type: ignore[arg-type]
     judge = judged(tmp_path, autopilot, law_name, cfg)
     assert judge.settled and not judge.approach, f"{law_name} on {autopilot}: {judge.verdict()}"
@@ -94,6 +94,18 @@ async def test_engaged_100_m_off_the_app_closes_into_the_band(
     tmp_path: Path, autopilot: str, law_name: str
 ) -> None:
     await fly_and_judge(tmp_path, autopilot, law_name, load_scenario(SCEN / "far-100m.toml"), lockstep=True)
+
+
+@pytest.mark.parametrize("autopilot", AUTOPILOTS)
+async def test_engaged_100_m_off_with_the_follow_angle_held_the_app_still_closes_into_the_band(
+    tmp_path: Path, autopilot: str
+) -> None:
+    """The follow angle (90 deg, gain 0.5) waits for the band: far off, d times the car's turn
+    rate would swamp the approach."""
+    cfg = config(autopilot, "predictive")
+    cfg = replace(cfg, follow=replace(cfg.follow, angle=math.pi / 2, gain=0.5))
+    scenario = load_scenario(SCEN / "far-100m.toml")
+    await fly_and_judge(tmp_path, autopilot, "predictive", scenario, cfg, lockstep=True)
 
 
 @pytest.mark.parametrize("law_name", LAWS)

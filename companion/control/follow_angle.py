@@ -15,8 +15,9 @@ on its right, 180 deg = behind):
 yaw rate is moved by the change over d, which is how fast that change turns the line of sight.
 beta is the NED bearing from the car to the vehicle, psi_t the car's course, omega_t its turn
 rate, d the distance. The distance is still the law's; the limits layer bounds the sum. Only
-while the car's course is known and it moves faster than the limits' min_target_speed_m_s: a
-stopped car has no "behind".
+while the car's course is known and it moves faster than the limits' min_target_speed_m_s (a
+stopped car has no "behind"), and within the band's outer edge R + R_max (a far vehicle closes
+first, as the law and the approach gate fly it).
 """
 
 from __future__ import annotations
@@ -54,16 +55,17 @@ class FollowAngleParams:
 
 def change(
     north_m: float, east_m: float, law_vn_m_s: float, law_ve_m_s: float, target: TargetState,
-    p: FollowAngleParams, min_target_speed_m_s: float,
+    p: FollowAngleParams, min_target_speed_m_s: float, within_m: float,
 ) -> tuple[float, float, float]:
     """What holding the follow angle adds to a command of NED velocity (law_vn, law_ve) from a
     vehicle at (north_m, east_m): (north m/s, east m/s, yaw rate rad/s); nothing with the gain 0,
-    a target too slow to have a course, or the vehicle on top of it."""
+    a target too slow to have a course, the vehicle on top of it, or farther than within_m (the
+    band's outer edge: far off, the law closes first, and d omega_t would swamp its approach)."""
     if p.gain <= 0.0 or abs(target.speed) < min_target_speed_m_s:
         return 0.0, 0.0, 0.0
     dn, de = north_m - target.north, east_m - target.east
     d = math.hypot(dn, de)
-    if d == 0.0:
+    if d == 0.0 or d > within_m:
         return 0.0, 0.0, 0.0
     tn, te = -de / d, dn / d  # the direction in which beta grows: (-sin beta, cos beta)
     error_rad = wrap_pi(p.angle - wrap_pi(math.atan2(de, dn) - target.heading))

@@ -183,8 +183,10 @@ class ControlStep:
         if self.cfg.law_name not in follow_angle.FREE_BEARING_LAWS or self.cfg.follow.gain <= 0.0:
             return cmd
         vn, ve = body_to_ned(cmd.vx, cmd.vy, own.yaw)
-        min_speed = self.cfg.limits.min_target_speed_m_s
-        dn, de, dyaw = follow_angle.change(own.north, own.east, vn, ve, target, self.cfg.follow, min_speed)
+        min_speed, band_out_m = self.cfg.limits.min_target_speed_m_s, self.cfg.law.R + self.cfg.law.R_max
+        dn, de, dyaw = follow_angle.change(
+            own.north, own.east, vn, ve, target, self.cfg.follow, min_speed, band_out_m
+        )
         dx, dy = ned_to_body(dn, de, own.yaw)
         return replace(cmd, vx=cmd.vx + dx, vy=cmd.vy + dy, yaw_rate=cmd.yaw_rate + dyaw)
 
