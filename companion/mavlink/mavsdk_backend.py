@@ -57,8 +57,6 @@ from companion.mavlink.wire import (
     terrain_reports_command,
 )
 
-DISCOVERY_TIMEOUT_S = 3600.0  # WAIT_VEHICLE shows the wait; the user stops it with Ctrl-C
-
 
 class MavsdkBackend(LinkBackend):
     name = "mavsdk"
@@ -92,7 +90,6 @@ class MavsdkBackend(LinkBackend):
         self._ms = Mavsdk(conf)
         await loop.run_in_executor(None, self._ms.add_any_connection_with_handle, "raw://")
         self._ms.subscribe_raw_bytes_to_be_sent(self._from_mavsdk)
-        self._spawn(self._attach())
 
     def _from_mavsdk(self, data: bytes) -> None:
         """MAVSDK's thread: its packed output, to the autopilot's address only (via the loop)."""
@@ -103,20 +100,16 @@ class MavsdkBackend(LinkBackend):
     def _forward(self, msg: Any) -> None:
         if self._ms is not None:
             self._ms.pass_received_raw_bytes(bytes(msg.get_msgbuf()))
+            if self._offboard is None:
+                self._attach()
 
-    async def _attach(self) -> None:
-        ms, loop = self._ms, asyncio.get_running_loop()
-        assert ms is not None
-        found: asyncio.Future[Any] = loop.create_future()
-
-        def on_result(raw: Any) -> None:  # MAVSDK's thread
-            loop.call_soon_threadsafe(lambda: found.done() or found.set_result(raw))
-
-        handle = ms.first_autopilot_async(DISCOVERY_TIMEOUT_S, on_result)
-        try:
-            raw = await found
-        finally:
-            ms.cancel_first_autopilot(handle)
+    def _attach(self) -> None:
+        """Take the autopilot once MAVSDK has discovered it: checked (not waited for) after each
+        message passed to it, on the loop. Not first_autopilot_async: with mavsdk 4.1.0 a wait
+        cancelled at shutdown can still call back into MAVSDK's teardown, which then finds a
+        System it did not know of and aborts the process (seen in about 1 in 30 closes)."""
+        assert self._ms is not None
+        raw = self._ms.first_autopilot(0.0)
         if raw is None:
             return
         system = System(raw)
@@ -133,6 +126,8 @@ class MavsdkBackend(LinkBackend):
 
     async def _close_client(self) -> None:
         ms, self._ms = self._ms, None
+        self._offboard = self._action = self._direct = None
+        self._offboard_now = self._direct_now = None  # nothing reaches MAVSDK while it goes
         if ms is not None:
             await asyncio.get_running_loop().run_in_executor(None, ms.destroy)
 
