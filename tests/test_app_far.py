@@ -7,14 +7,13 @@
   away at once while the vehicle arms and climbs (the plant's repro of the real flight engaged
   at 93 m this way), the gimbal found and the autopilot's limits read on the way.
 
-Both are judged on the plant's ground-truth trace by tests/far_starts.Judge, the same rule as
-the models' property test, its clock and its start (tests/far_starts.Start) taken at the app's
-first engaged step (controller.csv).
+Both are judged on the plant's ground truth, step by step, by tests/far_starts.Judge, the same
+rule as the models' property test, its clock and its start (tests/far_starts.Start) taken at the
+first step the app is engaged on; the flight ends at the verdict.
 """
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -22,11 +21,12 @@ from pathlib import Path
 import pytest
 from far_starts import AUTOPILOTS, LAWS, Judge, Rule, Start, band, law_config
 
-from companion.app import Bringup
+from companion.app import App, Bringup
 from companion.config import Config
 from companion.control.autopilot_limits import LIMIT_PARAMS
-from companion.evaluation.flight import TRACE_NAME, Flight, FlightResult, fly
-from companion.telemetry import CSV_NAME, read_csv
+from companion.evaluation.flight import Flight, FlightResult, fly
+from sim_bridge import Plant
+from sim_bridge.report import Sample
 from sim_bridge.scenario import Scenario, load_scenario
 
 SCEN = Path(__file__).parent / "scenarios"
@@ -34,43 +34,48 @@ TAKEOFF_M = 10.0
 # The bring-up waits on the autopilot's answers, not on setpoints: lockstep (which steps on each
 # setpoint) cannot carry it, so these flights run on the plant's clock at this speed-up.
 BRINGUP_SPEEDUP = 5.0
+VERDICT_WAIT_S = 600.0  # wall s: a guard; the scenario's end comes first
 
 
-def engaged_at_s(log_dir: Path) -> float:
-    """The vehicle time of the app's first engaged step (its controller.csv)."""
-    csv_log = read_csv(log_dir / CSV_NAME)
-    t = [t for t, e in zip(csv_log["t_s"], csv_log["engaged"], strict=True) if e]
-    assert t, "the app never engaged"
-    return float(t[0])
+def start_of(autopilot: str, s: Sample) -> Start:
+    """The Rule's start: the plant's truth at one step, the vehicle at the origin."""
+    v, car = s.vehicle, s.target
+    dn, de = car.north - v.north, car.east - v.east
+    return Start(autopilot, math.hypot(dn, de), math.atan2(de, dn), v.yaw, car.speed, car.heading,
+                 math.hypot(v.vn, v.ve), math.atan2(v.ve, v.vn))  # fmt: skip
 
 
-def start_at(autopilot: str, row: dict[str, str]) -> Start:
-    """The Rule's start: the plant's truth at one trace row, the vehicle at the origin."""
-    f = {k: float(v) for k, v in row.items() if k != "mode"}
-    dn, de = f["target_north"] - f["north"], f["target_east"] - f["east"]
-    return Start(autopilot, math.hypot(dn, de), math.atan2(de, dn), f["yaw"], f["target_speed"],
-                 f["target_heading"], math.hypot(f["vn"], f["ve"]), math.atan2(f["ve"], f["vn"]))  # fmt: skip
+class LiveJudge:
+    """The Rule applied to the plant's truth as it steps, t counted from the first step on
+    which the app is engaged; the flight is ended once the Judge has its verdict (flying on
+    would not change it: it is final)."""
 
+    def __init__(self, autopilot: str, law_name: str, cfg: Config) -> None:
+        self.autopilot, self.cfg, self.edges = autopilot, cfg, band(law_name, cfg)
+        self.judge: Judge | None = None
+        self.t0_s = math.nan
+        self._last_t_s = -math.inf
 
-def judged(log_dir: Path, autopilot: str, law_name: str, cfg: Config) -> Judge:
-    """The plant's trace from the app's engagement on through the rule, t counted from there."""
-    t0 = engaged_at_s(log_dir)
-    edges = band(law_name, cfg)
-    judge: Judge | None = None
-    with (log_dir / TRACE_NAME).open(newline="") as f:
-        for row in csv.DictReader(f):
-            t = float(row["t_s"])
-            if t < t0:
-                continue
-            judge = judge or Judge(Rule.of(start_at(autopilot, row), cfg, edges), edges)
-            dn = float(row["target_north"]) - float(row["north"])
-            de = float(row["target_east"]) - float(row["east"])
-            d = math.hypot(dn, de)
-            toward = (float(row["vn"]) * dn + float(row["ve"]) * de) / max(d, 1e-9)
-            if judge.add(t - t0, d, toward):
-                break
-    assert judge is not None, "no trace after the app engaged"
-    return judge
+    def done(self, plant: Plant, app: App) -> bool:
+        """Plant.wait_until's predicate (after every step and every input): the verdict is in."""
+        s = plant.truth
+        if s.t_s <= self._last_t_s:
+            return False
+        self._last_t_s = s.t_s
+        if self.judge is None:
+            if not app.tracker.engaged:
+                return False
+            self.t0_s = s.t_s
+            self.judge = Judge(Rule.of(start_of(self.autopilot, s), self.cfg, self.edges), self.edges)
+        dn, de = s.target.north - s.vehicle.north, s.target.east - s.vehicle.east
+        d = math.hypot(dn, de)
+        toward = (s.vehicle.vn * dn + s.vehicle.ve * de) / max(d, 1e-9)
+        return self.judge.add(s.t_s - self.t0_s, d, toward)
+
+    async def until_judged(self, plant: Plant, app: App) -> None:
+        """The flight's plant hook: stop the app (and so the flight) at the verdict."""
+        await plant.wait_until(lambda p: self.done(p, app), VERDICT_WAIT_S)
+        app.stop.set()
 
 
 def config(autopilot: str, law_name: str) -> Config:
@@ -82,8 +87,11 @@ async def fly_and_judge(
     tmp_path: Path, autopilot: str, law_name: str, scenario: Scenario, cfg: Config | None = None, **kw: object
 ) -> FlightResult:
     cfg = cfg or config(autopilot, law_name)
-    result = await fly(Flight(scenario, cfg, autopilot, log_dir=tmp_path, **kw))  # type: ignore[arg-type]
-    judge = judged(tmp_path, autopilot, law_name, cfg)
+    live = LiveJudge(autopilot, law_name, cfg)
+    flight = Flight(scenario, cfg, autopilot, log_dir=tmp_path, **kw)  # type: ignore[arg-type]
+    result = await fly(flight, live.until_judged)
+    judge = live.judge
+    assert judge is not None, f"{law_name} on {autopilot}: the app never engaged"
     assert judge.settled and not judge.approach, f"{law_name} on {autopilot}: {judge.verdict()}"
     return result
 
