@@ -146,6 +146,47 @@ def test_the_flown_optimum_meets_the_nodes_of_the_optimisation() -> None:
         assert v.vn == pytest.approx(traj.states[k, X.VN], abs=1e-3)
 
 
+def test_the_limit_waits_at_rest_until_the_autopilot_takes_the_setpoints() -> None:
+    """PX4 takes OFFBOARD behind a second of setpoints: the limit's own are zero till then (the
+    vehicle in PX4's hold), and it flies after, its states the start's through node 10."""
+    prob = replace(_problem([Segment(4.0, 5.0)], 4.0), engage_s=1.0)
+    traj = solve(prob)
+    held = round(1.0 / DT_S)
+    assert prob.held_nodes == held
+    assert np.abs(traj.inputs[:held]).max() < 1e-9  # OSQP meets an equality row to rounding
+    assert np.abs(traj.states[: held + 1, [X.PN, X.PE, X.VN, X.VE]]).max() < 1e-6
+    assert np.hypot(*traj.inputs[held, :2]) > 0.1
+    unheld = solve(_problem([Segment(4.0, 5.0)], 4.0))
+    assert np.hypot(*unheld.inputs[0, :2]) > 0.1
+
+
+def test_the_flights_limit_waits_as_long_as_its_flavour_wants_setpoints_first(tmp_path: Path) -> None:
+    from companion.autopilot import AUTOPILOTS
+
+    spec = RunSpec(_scenario(tmp_path, SHORT), "paper", 5.0, 0, config=PAN_TILT)
+    sc = scenario_for(spec)
+    for autopilot in ("px4", "ardupilot"):
+        prob = problem_for(sc, run_config(spec, sc), autopilot, TRACK_DT_S)
+        assert prob.engage_s == AUTOPILOTS[autopilot].stream_before_engage_s
+    waits = [AUTOPILOTS[a].stream_before_engage_s for a in ("px4", "ardupilot")]
+    assert waits == [1.0, 0.0]
+
+
+def test_at_speed_px4s_tilt_limit_leaves_less_to_accelerate_with() -> None:
+    """The tilt limit caps the velocity loop's demand with the drag it holds off: from 15 m/s on
+    SIH's 0.2 1/s drag, a 5 m/s^2 airframe accelerates at 5 - 3 = 2 m/s^2 at most."""
+    from companion.control.inner_loop import simulate
+
+    loop = inner_loop_for("px4", 5.0)
+    u = np.tile([30.0, 0.0], (100, 1))  # far above: the cap decides
+    v = simulate(loop, u, (15.0, 0.0), 0.02)
+    accel = np.diff(v[:, 0]) / 0.02
+    assert accel.max() <= 5.0 - loop.drag_linear_1_s * 15.0 + 1e-6
+    assert accel[50:].max() > 0.95 * (5.0 - loop.drag_linear_1_s * v[50:, 0].max())
+    c, d = loop.accel_row()
+    assert c @ np.array([0.0, 15.0, 0.0]) + d * 15.0 == pytest.approx(loop.drag_linear_1_s * 15.0)
+
+
 def _scenario(tmp_path: Path, text: str) -> str:
     path = tmp_path / "limit-short.toml"
     path.write_text(text, encoding="utf-8")
@@ -165,7 +206,14 @@ def test_a_car_faster_than_the_airframe_is_beyond_it(tmp_path: Path) -> None:
 
 
 def test_no_law_beats_the_limit_on_its_scenario(tmp_path: Path) -> None:
-    spec = RunSpec(_scenario(tmp_path, SHORT), "paper", 5.0, 0, "oracle", config=PAN_TILT)
+    """Judged on the turn, after both have caught up with the car from rest (both held for
+    PX4's second of setpoints first: there the limit's linear loop, without PX4's integrator,
+    is a little slower than the plant)."""
+    later = SHORT.replace("duration_s = 6.0", "duration_s = 9.0").replace("settle_s = 3.0", "settle_s = 6.0")
+    turn = "\nspeed = 5.0\nyaw_rate"
+    later = later.replace("duration_s = 3.0" + turn, "duration_s = 6.0" + turn)
+    assert later.count("duration_s = 6.0") == 1 and "yaw_rate_deg = 30.0" in later
+    spec = RunSpec(_scenario(tmp_path, later), "paper", 5.0, 0, "oracle", config=PAN_TILT)
     law, limit = evaluation.fly_spec(spec), evaluation.fly_spec(replace(spec, law=LIMIT))
     assert limit.in_view_fraction == 1.0
     assert limit.distance_error_rms_m < 0.5 * law.distance_error_rms_m

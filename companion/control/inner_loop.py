@@ -7,7 +7,10 @@ position p' = v on top. What w is, and which acceleration the autopilot limits:
 
 - ``px4``: OFFBOARD velocity control is unshaped: the velocity PID (MPC_XY_VEL_P_ACC) asks for
   an acceleration, the attitude loop delivers it with a lag, the tilt limit caps it. w is the
-  acceleration: a' = (K (u - v) - a) / tau, capped |a| <= max_accel.
+  acceleration: a' = (K (u - v) - a) / tau. What the tilt limit caps is the demand with the
+  drag its integrator holds off, |K (u - v) + D(v)| <= max_accel (_accelerationControl tilts
+  the thrust into the whole demand), so at speed less is left to accelerate with: at 15 m/s,
+  3 of a 5 m/s^2 airframe go to SIH's drag.
 - ``ardupilot``: GUIDED shapes the setpoint (AC_PosControl::input_vel_accel_xy,
   AP_Math/control.cpp shape_vel_accel_xy): a shaped target velocity v_s moves toward u with
   acceleration sqrt_controller(u - v_s, K = PSC_JERK_XY / accel_max, PSC_JERK_XY), limited to
@@ -134,12 +137,13 @@ class InnerLoop:
         return Ad, Bd
 
     def accel_row(self) -> tuple[np.ndarray, float]:
-        """(c, d): the acceleration the autopilot asks for, a = c . (p, v, w) + d u: the capped
-        one, and the one the airframe tilts into (a lag later). PX4: its velocity loop's demand
-        K (u - v); ArduPilot: its shaped target's K (u - v_s)."""
+        """(c, d): the acceleration the autopilot caps, a = c . (p, v, w) + d u. PX4: its
+        velocity loop's demand K (u - v) with the drag it holds off (linear: PX4's quadratic
+        drag is 0), what the airframe tilts into a lag later; ArduPilot: its shaped target's
+        K (u - v_s)."""
         k = self.gain_1_s
         if self.flavour == "px4":
-            return np.array([0.0, -k, 0.0]), k
+            return np.array([0.0, self.drag_linear_1_s - k, 0.0]), k
         return np.array([0.0, 0.0, -k]), k
 
 
@@ -230,7 +234,8 @@ def simulate(
         u = np.asarray(u_ned[i], dtype=float)
         for _ in range(substeps):
             if loop.flavour == "px4":
-                w = w + (_limit(k * (u - v), loop.max_accel_m_s2) - w) * (h / tau)
+                drag = loop.drag_linear_1_s * v
+                w = w + (_limit(k * (u - v) + drag, loop.max_accel_m_s2) - drag - w) * (h / tau)
                 v = v + w * h
             else:
                 target = _sqrt_controller(u - w, k, loop.max_jerk_m_s3, h)

@@ -26,10 +26,13 @@ at every plant step when the optimum is flown (companion.evaluation.limit_flight
 mount's rate and tilt limits.
 
 What it assumes: the car's whole path is known in advance (no estimator, no latency, no
-noise); the autopilot flies exactly its linear model (the model's fit errors, 0.27 m/s RMS on
-PX4, 0.72 on ArduPilot, are not in it); the height is held exactly. What it costs: a few
-seconds to a minute per scenario and camera (OSQP, a 30 s scenario has 300 nodes, about 5 k
-variables and 25 k rows).
+noise); the vehicle is at rest in the autopilot's own hold until engage_s, when the autopilot
+takes the setpoints (PX4 takes OFFBOARD behind a second of them, ArduPilot GUIDED at once), so
+its setpoints before are zero; the autopilot flies exactly its linear model (the model's fit
+errors, 0.27 m/s RMS on PX4, 0.72 on ArduPilot, are not in it), PX4's tilt limit capping the
+velocity loop's demand with the drag it holds off (inner_loop.accel_row); the height is held
+exactly. What it costs: a few seconds to a minute per scenario and camera (OSQP, a 30 s
+scenario has 300 nodes, about 5 k variables and 25 k rows).
 """
 
 from __future__ import annotations
@@ -112,6 +115,7 @@ class LimitProblem:
     limits: LimitParams
     camera: Camera
     camera_kind: str
+    engage_s: float = 0.0  # the autopilot flies its own hold until then: the setpoints before are 0
 
     def __post_init__(self) -> None:
         if self.camera_kind not in CAMERAS:
@@ -124,6 +128,12 @@ class LimitProblem:
     def per_node(self) -> int:
         """Truth samples per node interval."""
         return round(DT_S / self.dt_s)
+
+    @property
+    def held_nodes(self) -> int:
+        """Node intervals at the start whose setpoints are zero: the vehicle held at rest until
+        engage_s (PX4 takes OFFBOARD only behind a second of setpoints)."""
+        return min(math.ceil(self.engage_s / DT_S - 1e-9), self.nodes)
 
     @property
     def nodes(self) -> int:
@@ -226,6 +236,9 @@ def _leash(prob: LimitProblem, car_n: np.ndarray, car_e: np.ndarray) -> np.ndarr
     p = np.array([prob.start_north_m, prob.start_east_m])
     step_m = prob.limits.max_speed_m_s * DT_S
     for k in range(prob.nodes + 1):
+        if k <= prob.held_nodes:
+            states[k, PN], states[k, PE] = p
+            continue
         car = np.array([car_n[k], car_e[k]])
         los = car - p
         d = max(float(np.hypot(*los)), MIN_LOS_M)
@@ -233,10 +246,10 @@ def _leash(prob: LimitProblem, car_n: np.ndarray, car_e: np.ndarray) -> np.ndarr
         length = float(np.hypot(*move))
         if length > step_m:
             move *= step_m / length
-        p = p + move if k else p
+        p = p + move
         states[k, PN], states[k, PE] = p
     states[:, PSI] = np.unwrap(np.arctan2(car_e - states[:, PE], car_n - states[:, PN]))
-    states[0, PSI] = prob.start_yaw_rad
+    states[: prob.held_nodes + 1, PSI] = prob.start_yaw_rad
     states[1:, VN] = np.diff(states[:, PN]) / DT_S
     states[1:, VE] = np.diff(states[:, PE]) / DT_S
     return states
@@ -309,6 +322,9 @@ def _limits(prob: LimitProblem, c: _Columns, rows: _Rows) -> None:
     rows.add([c.u(k, UR)], [1.0], -yaw_rate, yaw_rate)
     rows.add([c.u(0, UR)], [1.0], -yaw_step, yaw_step)
     rows.add([c.u(prev, UR), c.u(prev - 1, UR)], [1.0, -1.0], -yaw_step, yaw_step)
+    held = np.arange(prob.held_nodes)
+    for i in range(INPUTS):
+        rows.add([c.u(held, i)], [1.0], 0.0, 0.0)
 
 
 def _accel_terms(

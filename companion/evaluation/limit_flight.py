@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from companion.autopilot import AUTOPILOTS
 from companion.config import Config
 from companion.control.inner_loop import inner_loop_for
 from companion.evaluation.limit import LimitProblem, LimitTrajectory, solve
@@ -114,7 +115,8 @@ def limit_report(
 
 def problem_for(sc: Scenario, cfg: Config, autopilot: str, dt_s: float) -> LimitProblem:
     """A run's scenario, configuration (R, the limits, the camera's mount as the app finds it)
-    and flavour as a LimitProblem, the car's truth every dt_s."""
+    and flavour as a LimitProblem, the car's truth every dt_s; held until the flavour takes
+    the setpoints (the app's Autopilot.stream_before_engage_s)."""
     loop = inner_loop_for(autopilot, cfg.limits.max_accel_m_s2, cfg.predictive.psc_jerk_xy_m_s3)
     v = sc.vehicle
     return LimitProblem(
@@ -130,6 +132,7 @@ def problem_for(sc: Scenario, cfg: Config, autopilot: str, dt_s: float) -> Limit
         limits=cfg.limits,
         camera=sc.camera,
         camera_kind="pan-tilt" if _gimbal_moves(sc, cfg) else "fixed",
+        engage_s=AUTOPILOTS[autopilot].stream_before_engage_s,
     )
 
 
