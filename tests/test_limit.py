@@ -11,8 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from companion.autopilot import AUTOPILOTS
 from companion.config import load_config
-from companion.control.inner_loop import inner_loop_for
+from companion.control.inner_loop import inner_loop_for, simulate
 from companion.control.limits import LimitParams
 from companion.evaluation import harness as evaluation
 from companion.evaluation.against_limit import (
@@ -161,8 +162,6 @@ def test_the_limit_waits_at_rest_until_the_autopilot_takes_the_setpoints() -> No
 
 
 def test_the_flights_limit_waits_as_long_as_its_flavour_wants_setpoints_first(tmp_path: Path) -> None:
-    from companion.autopilot import AUTOPILOTS
-
     spec = RunSpec(_scenario(tmp_path, SHORT), "paper", 5.0, 0, config=PAN_TILT)
     sc = scenario_for(spec)
     for autopilot in ("px4", "ardupilot"):
@@ -175,8 +174,6 @@ def test_the_flights_limit_waits_as_long_as_its_flavour_wants_setpoints_first(tm
 def test_at_speed_px4s_tilt_limit_leaves_less_to_accelerate_with() -> None:
     """The tilt limit caps the velocity loop's demand with the drag it holds off: from 15 m/s on
     SIH's 0.2 1/s drag, a 5 m/s^2 airframe accelerates at 5 - 3 = 2 m/s^2 at most."""
-    from companion.control.inner_loop import simulate
-
     loop = inner_loop_for("px4", 5.0)
     u = np.tile([30.0, 0.0], (100, 1))  # far above: the cap decides
     v = simulate(loop, u, (15.0, 0.0), 0.02)
