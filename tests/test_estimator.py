@@ -221,6 +221,31 @@ def test_a_velocity_measurement_is_fused(model: str) -> None:
     assert e.heading_valid
 
 
+# The default model only: CTRV's course 1-sigma holds at 0.13 rad on a straight, 0.63 m/s across
+# at 5 m/s, so its velocity is never flagged known (and its laws fly as before the flag).
+@pytest.mark.parametrize("model", ["imm"])
+def test_the_velocity_is_flagged_known_only_while_its_error_is_within_its_sigma(model: str) -> None:
+    params = EstimatorParams(model=model)
+    est = TargetEstimator(params)
+    truth = truth_of("straight")
+    errors = []
+    for d, s in zip(detections(truth, seed=3), truth, strict=True):
+        est.update(d.measurement)
+        e = est.estimate(s.t_s)
+        assert e is not None
+        if s.t_s == 0.0:
+            assert not e.velocity_valid  # a new track: its velocity is the prior's
+        if e.velocity_valid:
+            t = e.target
+            dn = t.speed * math.cos(t.heading) - s.speed * math.cos(s.heading)
+            de = t.speed * math.sin(t.heading) - s.speed * math.sin(s.heading)
+            errors.append(math.hypot(dn, de))
+    assert len(errors) > 0.7 * len(truth)
+    assert math.sqrt(np.mean(np.square(errors))) <= params.velocity_valid_sigma_m_s
+    lost = est.estimate(truth[-1].t_s + 2.0 * params.lost_after_s)
+    assert lost is not None and lost.is_lost and not lost.velocity_valid
+
+
 # The default model only: the CTRV's polar covariance stays confident in a heading that
 # wanders while the target brakes (docs/estimator.md, stop-and-go row).
 @pytest.mark.parametrize("model", ["imm"])

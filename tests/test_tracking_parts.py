@@ -42,7 +42,7 @@ GUIDED = ev.VehicleMode("ardupilot", "GUIDED", is_offboard=True, armed=True)
 
 def estimate(t_s: float, last_update_s: float, north: float = 20.0, lost: bool = False) -> Estimate:
     target = TargetState(north, 0.0, 0.0, 5.0, 0.0)
-    return Estimate(t_s, target, np.eye(5) * 0.1, 1.0, lost, True, last_update_s)
+    return Estimate(t_s, target, np.eye(5) * 0.1, 1.0, lost, True, last_update_s, True)
 
 
 def streaming(engage: bool = True, autopilot: str = "auto") -> ModeMachine:
@@ -189,6 +189,30 @@ def test_the_control_step_without_a_target_holds_still_and_keeps_the_height() ->
     assert (sp.vx, sp.vy, sp.yaw_rate) == (0.0, 0.0, 0.0)
     assert sp.vz == pytest.approx(-min(CFG.vehicle.altitude_gain_1_s * 2.0, CFG.vehicle.max_climb_m_s))
     assert step.target is None
+
+
+@pytest.mark.parametrize(
+    ("law", "velocity_valid", "speed"),
+    [
+        ("paper", True, 0.0),  # steers by the course: a stopped car
+        ("paper-plus", True, 0.0),
+        ("predictive", True, 3.0),  # the velocity is known: the car straight on at it
+        ("predictive", False, 0.0),  # nor that: a stopped car
+        ("px4-follow", False, 3.0),  # feeds the velocity forward as it is
+        ("ardupilot-follow", False, 3.0),
+    ],
+)
+def test_a_car_whose_course_is_not_trusted_is_flown_as_each_law_can_use_it(
+    law: str, velocity_valid: bool, speed: float
+) -> None:
+    cs = ControlStep(replace(CFG, law_name=law), "px4", TrackerCounters())
+    turning = TargetState(20.0, 0.0, 0.3, 3.0, 0.4)
+    est = replace(estimate(1.0, 1.0), target=turning, heading_valid=False, velocity_valid=velocity_valid)
+    step, _ = cs.step(Mode.TRACK, est, None, state(1.0), POSE, 0.02, height_m=10.0)
+    assert step.target is not None and not step.course_known
+    assert step.target.speed == speed
+    assert step.target.heading == turning.heading
+    assert step.target.yaw_rate == (turning.yaw_rate if law.endswith("follow") else 0.0)
 
 
 def test_the_control_step_counts_a_law_that_refuses_its_input_and_flies_zero() -> None:

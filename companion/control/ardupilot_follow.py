@@ -40,7 +40,14 @@ import math
 from dataclasses import dataclass, replace
 
 from companion.control import law
-from companion.control.controller import ControlOutput, Covariance, check_finite, line_of_sight, ned_to_body
+from companion.control.controller import (
+    ControlOutput,
+    Covariance,
+    WithoutCourse,
+    check_finite,
+    line_of_sight,
+    ned_to_body,
+)
 from companion.values import OwnMotion, TargetState
 
 Vec = tuple[float, float]
@@ -226,7 +233,7 @@ class ArduPilotFollow:
     """FOLLOW mode with FOLL_OFS_TYPE = 1, offset R behind the lead, FOLL_YAW_BEHAVE = 1."""
 
     name = "ardupilot-follow"
-    needs_course = False  # feeds forward the target velocity, meaningful while its course is not
+    without_course: WithoutCourse = "as-estimated"  # feeds forward the velocity, course or not
 
     def __init__(self, params: ArduPilotFollowParams) -> None:
         self.p = params

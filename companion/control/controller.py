@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Literal, Protocol
 
 import numpy as np
 
@@ -67,14 +67,21 @@ class ControlOutput:
     fallback: str | None = None
 
 
+# The car a law is handed while its course is not trusted:
+# - "stopped": the law steers by the course (psi_t, omega_t), so a wrong one would steer it;
+# - "straight": the car driving straight on at its velocity while that is known
+#   (velocity_valid: pulling away from a stop), else stopped;
+# - "as-estimated": the law only uses the velocity vector, meaningful while its course is not.
+WithoutCourse = Literal["stopped", "straight", "as-estimated"]
+
+
 class Controller(Protocol):
     """A tracking law with the law's interface (see the module docstring)."""
 
     name: str
-    # True: the law reads the target's course (psi_t, omega_t), so a course the estimator
-    # does not trust (heading_valid False) must be replaced by a stopped target. False: it
-    # only uses the velocity vector, which stays meaningful while its direction is uncertain.
-    needs_course: bool
+    # What the law is handed while the estimator does not trust the car's course
+    # (heading_valid False): see WithoutCourse.
+    without_course: WithoutCourse
 
     def reset(self) -> None:
         """Forget all internal state (call on engage and after a target reacquisition)."""
@@ -128,7 +135,7 @@ class PaperController:
     """
 
     name = "paper"
-    needs_course = True  # e3 = psi_t - theta_d: a wrong course steers the vehicle
+    without_course: WithoutCourse = "stopped"  # e3 = psi_t - theta_d: a wrong course steers it
 
     def __init__(self, params: law.LawParams, limit_params: limits.LimitParams | None = None) -> None:
         self.params = params

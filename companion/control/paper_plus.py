@@ -24,7 +24,7 @@ import math
 from dataclasses import dataclass, replace
 
 from companion.control import law, limits
-from companion.control.controller import ControlOutput, Covariance, check_finite
+from companion.control.controller import ControlOutput, Covariance, WithoutCourse, check_finite
 from companion.values import OwnMotion, TargetState
 
 
@@ -61,7 +61,7 @@ class PaperPlus:
     """The paper's law flown with R_eff (relieved_distance) instead of R."""
 
     name = "paper-plus"
-    needs_course = True  # e3 = psi_t - theta_d: a wrong course steers the vehicle
+    without_course: WithoutCourse = "stopped"  # e3 = psi_t - theta_d: a wrong course steers it
 
     def __init__(
         self,

@@ -46,7 +46,13 @@ from scipy.linalg import solve_discrete_are
 
 from companion.control import law, limits
 from companion.control.car_prediction import predict_car
-from companion.control.controller import ControlOutput, PaperController, check_finite, line_of_sight
+from companion.control.controller import (
+    ControlOutput,
+    PaperController,
+    WithoutCourse,
+    check_finite,
+    line_of_sight,
+)
 from companion.control.inner_loop import InnerLoop, inner_loop_for
 from companion.control.tracking_qp import (
     INPUTS,
@@ -85,7 +91,8 @@ class PredictiveController:
     """The receding-horizon law (see the module docstring); one instance per vehicle."""
 
     name = "predictive"
-    needs_course = True  # the car is predicted along its course and turn rate
+    # the car is predicted along its course and turn rate; with its velocity known, straight on
+    without_course: WithoutCourse = "straight"
 
     def __init__(
         self,

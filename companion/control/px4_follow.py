@@ -40,7 +40,14 @@ import math
 from dataclasses import dataclass, replace
 
 from companion.control import law
-from companion.control.controller import ControlOutput, Covariance, check_finite, line_of_sight, ned_to_body
+from companion.control.controller import (
+    ControlOutput,
+    Covariance,
+    WithoutCourse,
+    check_finite,
+    line_of_sight,
+    ned_to_body,
+)
 from companion.values import OwnMotion, TargetState
 
 Vec = tuple[float, float]
@@ -218,7 +225,7 @@ class Px4Follow:
     """Follow Target from FLW_TGT_FA = 180 deg at FLW_TGT_DST, yaw to the target."""
 
     name = "px4-follow"
-    needs_course = False  # feeds forward the target velocity, meaningful while its course is not
+    without_course: WithoutCourse = "as-estimated"  # feeds forward the velocity, course or not
 
     def __init__(self, params: Px4FollowParams) -> None:
         self.p = params

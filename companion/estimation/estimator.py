@@ -28,7 +28,7 @@ from scipy.stats import chi2
 
 from companion.estimation.confirmation import Confirmation, ConfirmationParams
 from companion.estimation.filters import CtrvTrack, ImmTrack, ModelNoise
-from companion.estimation.motion_models import OMEGA, PSI, Matrix, V, Vector
+from companion.estimation.motion_models import OMEGA, PSI, VE, VN, Matrix, V, Vector
 from companion.values import Measurement, TargetState
 
 __all__ = [
@@ -65,6 +65,8 @@ class EstimatorParams:
     reinit_distance_m: float = 10.0  # a lost track takes no detection this far off (to candidates), m
     min_speed_m_s: float = 0.5  # below this, course and turn rate are not observable, m/s
     heading_valid_sigma_rad: float = 0.15  # heading_valid needs its 1-sigma below this, rad
+    # velocity_valid needs the velocity vector's RMS error (1-sigma) below this, m/s
+    velocity_valid_sigma_m_s: float = 0.5
     init_speed_sigma_m_s: float = 8.0  # velocity prior of a new track, per axis, m/s
     init_yaw_rate_sigma_rad_s: float = 0.2  # turn-rate prior of a new track, rad/s
     max_yaw_rate_rad_s: float = 1.5  # turn-rate bound of the ground target, rad/s
@@ -89,6 +91,7 @@ class EstimatorParams:
             "reinit_distance_m",
             "min_speed_m_s",
             "heading_valid_sigma_rad",
+            "velocity_valid_sigma_m_s",
             "init_speed_sigma_m_s",
             "init_yaw_rate_sigma_rad_s",
             "max_yaw_rate_rad_s",
@@ -137,6 +140,8 @@ class Estimate:
     target may differ from the filter mean where the low-speed rules apply (held heading,
     turn rate 0). ``quality`` in [0, 1] falls linearly with the time since the last accepted
     detection (0 at lost_after_s) and with the position sigma (0 at lost_pos_sigma_m).
+    ``velocity_valid``: the velocity vector's 1-sigma is within velocity_valid_sigma_m_s, so
+    the car's motion is known while its course may not be (pulling away from a stop).
     """
 
     t_s: float
@@ -146,6 +151,7 @@ class Estimate:
     is_lost: bool
     heading_valid: bool
     last_update_s: float
+    velocity_valid: bool
 
 
 def _valid_cov(c: object) -> bool:
@@ -249,6 +255,13 @@ def gate_statistic(bank: ImmTrack | CtrvTrack, z: Vector, R: Matrix, gate: float
         if d2 <= gate:
             break
     return d2
+
+
+def _velocity_variance(bank: ImmTrack | CtrvTrack) -> float:
+    """E|v - v_true|^2 of the velocity vector, m^2/s^2: from the Cartesian covariance, as the
+    polar one has no speed variance at v = 0 (a new track's)."""
+    P = bank.cartesian()[1]
+    return float(P[VN, VN] + P[VE, VE])
 
 
 def _finite(x: Vector, P: Matrix) -> bool:
@@ -395,6 +408,13 @@ class TargetEstimator:
             xp[V] >= p.min_speed_m_s and math.sqrt(max(Pp[PSI, PSI], 0.0)) <= p.heading_valid_sigma_rad
         )
 
+    def _velocity_valid(self, xp: Vector, Pp: Matrix) -> bool:
+        """The velocity vector known, whatever its course's sigma: at v the course's sigma
+        moves it v sigma_psi across, the speed's sigma along."""
+        v = float(xp[V])
+        variance = Pp[V, V] + v * v * Pp[PSI, PSI]
+        return bool(math.sqrt(max(variance, 0.0)) <= self.params.velocity_valid_sigma_m_s)
+
     def estimate(self, t_s: float) -> Estimate | None:
         """The track predicted to t_s (never before its last fused detection), or None when
         there is no track. The filter is left as it was."""
@@ -412,10 +432,11 @@ class TargetEstimator:
                 # the position block is the same in both states (identity rows in both
                 # Jacobians), and a non-finite Cartesian P makes the polar one non-finite
                 xp, Pp = bank.polar()
+                velocity_var = _velocity_variance(bank)
             ok = _finite(xp, Pp)
             pos_sigma = position_sigma_m(Pp) if ok else math.nan
         except (np.linalg.LinAlgError, ValueError, OverflowError):
-            ok, pos_sigma = False, math.nan
+            ok, pos_sigma, velocity_var = False, math.nan, math.nan
         finally:
             bank.restore(saved)
         if not ok or not math.isfinite(pos_sigma):
@@ -424,6 +445,7 @@ class TargetEstimator:
         age_s = t_s - track.t_s
         is_lost = track_lost(self.params, age_s, pos_sigma)
         heading_valid = self._heading_valid(xp, Pp) and not is_lost
+        velocity_valid = math.sqrt(max(velocity_var, 0.0)) <= p.velocity_valid_sigma_m_s and not is_lost
         north, east, heading, speed, omega = xp.tolist()
         slow = speed < p.min_speed_m_s
         # only a slow target's course is noise; a moving one keeps the filter's, flagged
@@ -442,4 +464,5 @@ class TargetEstimator:
             is_lost=is_lost,
             heading_valid=heading_valid,
             last_update_s=track.t_s,
+            velocity_valid=velocity_valid,
         )

@@ -42,11 +42,11 @@ TruthAt = Callable[[float], TargetTruth]  # the target's true state at a plant t
 
 
 class UngatedEstimator(TargetEstimator):
-    """The app's estimator, its estimates' course always flagged valid."""
+    """The app's estimator, its estimates' course and velocity always flagged valid."""
 
     def estimate(self, t_s: float) -> Estimate | None:
         e = super().estimate(t_s)
-        return None if e is None else replace(e, heading_valid=True)
+        return None if e is None else replace(e, heading_valid=True, velocity_valid=True)
 
 
 class OracleEstimator:
@@ -94,6 +94,7 @@ class OracleEstimator:
             is_lost=lost,
             heading_valid=not lost,
             last_update_s=t0,
+            velocity_valid=not lost,
         )
 
 

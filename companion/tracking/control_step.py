@@ -16,7 +16,7 @@ from companion import events as ev
 from companion.actions import Action, Notice, Setpoint
 from companion.config import Config
 from companion.control import CameraView, follow_angle, law, limits, make_controller, search
-from companion.control.controller import Controller, ControlOutput, body_to_ned, ned_to_body
+from companion.control.controller import Controller, ControlOutput, WithoutCourse, body_to_ned, ned_to_body
 from companion.estimation.estimator import Estimate
 from companion.tracking.counters import TrackerCounters
 from companion.tracking.modes import Mode, Search
@@ -35,7 +35,18 @@ class Step:
     own: OwnMotion
     target: TargetState | None
     look: TargetState | None
-    course_known: bool = True  # False: the estimator's course not yet valid, flown as a stopped car
+    course_known: bool = True  # False: the estimator's course not yet valid (see car_for_law)
+
+
+def car_for_law(est: Estimate, without_course: WithoutCourse) -> TargetState:
+    """The car a law is handed: the estimate's, or while its course is not trusted, what the
+    law's WithoutCourse says (a stopped car, or one driving straight on)."""
+    target = est.target
+    if est.heading_valid or without_course == "as-estimated":
+        return target
+    if without_course == "straight" and est.velocity_valid:
+        return replace(target, yaw_rate=0.0)
+    return replace(target, speed=0.0, yaw_rate=0.0)
 
 
 class ControlStep:
@@ -119,10 +130,8 @@ class ControlStep:
         if mode == Mode.TRACK and self.mode_before_step != Mode.TRACK:
             self.controller.reset()  # (re)acquired: no shaping state from before the gap
         self.mode_before_step = mode
-        target = est.target if est is not None else None
+        target = car_for_law(est, self.controller.without_course) if est is not None else None
         course_known = est is None or est.heading_valid
-        if target is not None and est is not None and not est.heading_valid and self.controller.needs_course:
-            target = replace(target, speed=0.0, yaw_rate=0.0)  # no course to follow yet
         goal = None
         if mode == Mode.SEARCH and search_ is not None:
             goal = _search_goal(search_, lp.t_s)
