@@ -30,12 +30,12 @@ class LimitParams:
     max_speed_m_s: float = number(
         12.0, "m/s", 0.1, 50.0, "horizontal speed bound; the vector is scaled, so its direction is kept"
     )
-    max_yaw_rate_rad_s: float = angle(math.radians(60.0), "deg/s", 1e-3, 2 * math.pi, "yaw rate bound")
+    max_yaw_rate_rad_s: float = angle(math.radians(90.0), "deg/s", 1e-3, 2 * math.pi, "yaw rate bound")
     max_accel_m_s2: float = number(
         4.0, "m/s^2", 0.1, 50.0, "change of the horizontal velocity command per second"
     )
     max_yaw_accel_rad_s2: float = angle(
-        math.radians(180.0), "deg/s^2", 1e-3, 8 * math.pi, "change of the yaw rate command per second"
+        math.radians(360.0), "deg/s^2", 1e-3, 8 * math.pi, "change of the yaw rate command per second"
     )
     min_distance_m: float = number(3.0, "m", 0.1, 100.0, "never move toward a target closer than this")
     min_target_speed_m_s: float = number(
