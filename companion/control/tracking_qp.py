@@ -99,7 +99,7 @@ class PredictiveParams:
         "the car's estimated turn rate is predicted to fade with this time constant (1000: held)",
     )  # fmt: skip
     band_target_m: float = number(
-        0.3, "m", 0.0, 1000.0,
+        0.35, "m", 0.0, 1000.0,
         "the plan aims at d = R + band_target_m inside the band [R, R + R_max] (capped at R_max)",
     )  # fmt: skip
     distance_weight: float = number(3.0, "1/(m^2 s)", *_WEIGHT, "cost of (d - R - band_target_m)^2")
