@@ -408,13 +408,6 @@ class TargetEstimator:
             xp[V] >= p.min_speed_m_s and math.sqrt(max(Pp[PSI, PSI], 0.0)) <= p.heading_valid_sigma_rad
         )
 
-    def _velocity_valid(self, xp: Vector, Pp: Matrix) -> bool:
-        """The velocity vector known, whatever its course's sigma: at v the course's sigma
-        moves it v sigma_psi across, the speed's sigma along."""
-        v = float(xp[V])
-        variance = Pp[V, V] + v * v * Pp[PSI, PSI]
-        return bool(math.sqrt(max(variance, 0.0)) <= self.params.velocity_valid_sigma_m_s)
-
     def estimate(self, t_s: float) -> Estimate | None:
         """The track predicted to t_s (never before its last fused detection), or None when
         there is no track. The filter is left as it was."""
