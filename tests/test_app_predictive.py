@@ -22,6 +22,7 @@ from flights import assert_setpoints_finite_and_in_limits, short_turn
 from companion.config import Config, load_config
 from companion.evaluation.bounds import paper_bounds, violations
 from companion.evaluation.flight import Flight, fly
+from companion.telemetry import CSV_NAME, read_csv
 from sim_bridge.scenario import Scenario, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -121,3 +122,25 @@ async def test_arducopter_tight_circle_reach(tmp_path: Path) -> None:
     assert r["in_view_fraction"] >= 0.79
     assert r["lost_events"] <= 3
     assert r["pointing_error_rad"]["max_abs"] <= 0.85
+
+
+# The default config over MAVLink (lockstep, so it repeats), d-R RMS: 2.95 m on PX4 and 3.89 on
+# ArduCopter; with the car flown as stopped until its course was trusted, 3.32 and 4.81 m (in
+# view 0.977 on ArduCopter). Both dip to d 2.9 m as the car brakes (docs/estimator.md).
+STOP_AND_GO_RMS_STOPPED_M = {"px4": 3.32, "ardupilot": 4.81}
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+async def test_a_car_pulling_away_is_flown_at_its_known_velocity_before_its_course_is_trusted(
+    autopilot: str, tmp_path: Path
+) -> None:
+    scenario = load_scenario(ROOT / "scenarios" / "suite" / "stop-and-go.toml")
+    r = await fly_predictive(scenario, autopilot, tmp_path)
+    c = read_csv(tmp_path / CSV_NAME)
+    straight_on = [
+        v for v, known, mode in zip(c["target_speed"], c["course_known"], c["mode"], strict=True)
+        if mode == "TRACK" and not known and v >= 0.5
+    ]  # fmt: skip
+    assert straight_on, "no step flew a car of unknown course at its speed"
+    assert r["lost_events"] == 0 and r["in_view_fraction"] >= 0.98
+    assert r["distance_m"]["rms_error"] < STOP_AND_GO_RMS_STOPPED_M[autopilot]
