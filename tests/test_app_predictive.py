@@ -1,5 +1,6 @@
-"""The predictive law in the app, over MAVLink on the calibrated plant in lockstep, camera fixed
-to the nose (configs/default.toml), measured by the plant's ground truth after settle: the
+"""The predictive law in the app, over MAVLink on the calibrated plant in lockstep, with
+configs/default.toml (the camera found: the scenario's gimbal, else fixed at its mount),
+measured by the plant's ground truth after settle: the
 paper's turn within docs/law.md's bounds, and issue 14's evasive manoeuvres within its goal (in view
 >= 99 %, no loss, d within [R - 3, R + R_max + 3], |e2| <= 0.35 rad) where the airframe can.
 
